@@ -1,0 +1,74 @@
+"""reach_jax: batched, differentiable humanoid reaching-posture selection in JAX.
+
+Implements Lee & Oh, "Humanoid Posture Selection for Reaching Motion and a
+Cooperative Balancing Controller" (DRC-Hubo), §2: pelvis height, pitch and
+yaw chosen so the shoulder-to-hand distance gives the arm a desired
+manipulability with the least (weighted) pelvis displacement.
+"""
+
+from reach_jax.arm import ArmIKOptions, arm_ik
+from reach_jax.errors import (
+    DtypeError,
+    InvalidParameterError,
+    ReachJaxError,
+    ShapeError,
+    TableError,
+    UnknownNameError,
+)
+from reach_jax.kinematics import arm_fk, arm_jacobian, pelvis_rotation, shoulder_position, shoulder_transform
+from reach_jax.manipulability import manipulability, manipulability_from_jacobian
+from reach_jax.posture import constraint, kkt_residual, objective
+from reach_jax.robot import ArmChain, HumanoidModel, drc_hubo
+from reach_jax.selection import (
+    PostureSolution,
+    select_posture,
+    select_posture_two_hands,
+    select_postures,
+    select_postures_two_hands,
+    solve_pelvis,
+    solve_pelvis_one,
+)
+from reach_jax.solver import SolverOptions
+from reach_jax.status import Status
+from reach_jax.table import ReachTable, build_table, load_table, lookup_l0, reach_table, save_table
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ArmChain",
+    "ArmIKOptions",
+    "DtypeError",
+    "HumanoidModel",
+    "InvalidParameterError",
+    "PostureSolution",
+    "ReachJaxError",
+    "ReachTable",
+    "ShapeError",
+    "SolverOptions",
+    "Status",
+    "TableError",
+    "UnknownNameError",
+    "arm_fk",
+    "arm_ik",
+    "arm_jacobian",
+    "build_table",
+    "constraint",
+    "drc_hubo",
+    "kkt_residual",
+    "load_table",
+    "lookup_l0",
+    "manipulability",
+    "manipulability_from_jacobian",
+    "objective",
+    "pelvis_rotation",
+    "reach_table",
+    "save_table",
+    "select_posture",
+    "select_posture_two_hands",
+    "select_postures",
+    "select_postures_two_hands",
+    "shoulder_position",
+    "shoulder_transform",
+    "solve_pelvis",
+    "solve_pelvis_one",
+]

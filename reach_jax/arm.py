@@ -1,0 +1,146 @@
+"""Arm inverse kinematics with manipulability ascent over the self-motion.
+
+A 7-DOF arm reaching a 6-D hand pose has a one-dimensional self-motion (the
+elbow swivel). The reach table (eq. 2.3) needs the *best* manipulability over
+that self-motion, and the full posture needs joint angles that put the hand
+on the target. Both use :func:`arm_ik`: damped least squares on the pose
+error, plus the gradient of log-manipulability projected into the Jacobian's
+null space (so it moves along the self-motion without leaving the pose),
+joint limits by clipping, a fixed iteration budget.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from reach_jax import linalg
+from reach_jax.kinematics import arm_fk, arm_jacobian, rot_y, rot_x
+from reach_jax.manipulability import log_manipulability_reg, manipulability_from_jacobian
+from reach_jax.robot import ArmChain
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmIKOptions:
+    """Static settings of :func:`arm_ik`.
+
+    Attributes:
+        n_iter: fixed number of iterations with manipulability ascent.
+        n_polish: further iterations of plain DLS (no ascent, damping/10) that
+            close the pose error the ascent leaves.
+        damping: DLS damping λ (m): J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹.
+        null_gain: step along the projected ∇ log MM (rad per unit gradient).
+        max_step: largest |Δq_i| per iteration (rad).
+        pos_tol: position error (m) below which the pose counts as reached.
+        rot_tol: orientation error (rad) below which the pose counts as reached.
+        ascend: climb log-manipulability along the self-motion (off: plain DLS).
+    """
+
+    n_iter: int = 30
+    n_polish: int = 10
+    damping: float = 0.02
+    null_gain: float = 0.2
+    max_step: float = 0.3
+    pos_tol: float = 1e-4
+    rot_tol: float = 1e-3
+    ascend: bool = True
+
+
+def pose_error(q: jax.Array, p_target: jax.Array, R_target: jax.Array, arm: ArmChain) -> jax.Array:
+    """(6,) error [p_t − p; ½ Σ_i r_i × r_t,i] of the palm pose in the shoulder frame (m, rad)."""
+    p, R = arm_fk(q, arm)
+    e_rot = 0.5 * jnp.sum(jnp.cross(R.T, R_target.T), axis=0)
+    return jnp.concatenate([p_target - p, e_rot])
+
+
+def _dls(J, e, damping):
+    """Jᵀ (J Jᵀ + λ² I)⁻¹ e and the operator x ↦ Jᵀ (J Jᵀ + λ² I)⁻¹ J x, unrolled 6×6."""
+    rows = [J[i] for i in range(6)]
+    A = linalg.gram(rows)
+    A = [[A[i][j] + (damping**2 if i == j else 0.0) for j in range(6)] for i in range(6)]
+    L, d = linalg.ldl(A)
+
+    def apply(v6):
+        y = linalg.ldl_solve(L, d, [v6[i] for i in range(6)])
+        return J.T @ jnp.stack(y)
+
+    return apply(e), lambda x: apply(J @ x)
+
+
+def arm_ik(
+    p_target: jax.Array,
+    R_target: jax.Array,
+    q_init: jax.Array,
+    arm: ArmChain,
+    options: ArmIKOptions = ArmIKOptions(),
+):
+    """Joint angles putting the palm at (``p_target`` (3,) m, ``R_target`` (3, 3)) in the shoulder frame.
+
+    Args:
+        q_init: (7,) starting joint angles (radians).
+
+    Returns:
+        ``(q (7,), reached (bool), mm (scalar, eq. 2.1), err (6,))``.
+    """
+    q_min = jnp.asarray(arm.q_min, q_init.dtype)
+    q_max = jnp.asarray(arm.q_max, q_init.dtype)
+    grad_logmm = jax.grad(log_manipulability_reg)
+
+    def step(q, damping, climb):
+        e = pose_error(q, p_target, R_target, arm)
+        J = arm_jacobian(q, arm)
+        dq, proj = _dls(J, e, damping)
+        if climb:
+            g = grad_logmm(q, arm)
+            dq = dq + options.null_gain * (g - proj(g))
+        big = jnp.max(jnp.abs(dq))
+        dq = dq * jnp.minimum(1.0, options.max_step / jnp.maximum(big, 1e-12))
+        return jnp.clip(q + dq, q_min, q_max)
+
+    q = jnp.clip(q_init, q_min, q_max)
+    q = lax.fori_loop(0, options.n_iter, lambda _, q: step(q, options.damping, options.ascend), q)
+    q = lax.fori_loop(0, options.n_polish, lambda _, q: step(q, 0.1 * options.damping, False), q)
+    e = pose_error(q, p_target, R_target, arm)
+    reached = (jnp.linalg.norm(e[:3]) <= options.pos_tol) & (jnp.linalg.norm(e[3:]) <= options.rot_tol)
+    mm = manipulability_from_jacobian(arm_jacobian(q, arm))
+    return q, reached, mm, e
+
+
+def reach_rotation(u: jax.Array) -> jax.Array:
+    """(3, 3) rotation R_y(a) R_x(b) that maps the arm's rest direction −z onto the unit vector ``u``.
+
+    This is the "reach frame" in which the reach table's hand orientations are
+    expressed: the table is built for a hand straight below the shoulder.
+    """
+    b = jnp.arcsin(jnp.clip(u[1], -1.0, 1.0))
+    a = jnp.arctan2(-u[0], -u[2])
+    return rot_y(a) @ rot_x(b)
+
+
+def seed_configs(q_table: jax.Array, u: jax.Array) -> jax.Array:
+    """(S, 7) IK seeds for a target in direction ``u`` from the table's best rest-direction posture.
+
+    Seed 0 is the table posture itself; seed 1 points the shoulder at ``u``
+    (pitch/roll from :func:`reach_rotation`'s angles) keeping the table's
+    elbow and wrist.
+    """
+    b = jnp.arcsin(jnp.clip(u[1], -1.0, 1.0))
+    a = jnp.arctan2(-u[0], -u[2])
+    pointed = q_table.at[0].add(a).at[1].add(b)
+    return jnp.stack([q_table, pointed])
+
+
+def best_of_seeds(p_target, R_target, seeds, arm, options: ArmIKOptions = ArmIKOptions()):
+    """Run :func:`arm_ik` from each seed (S, 7) and keep the reached result of highest MM.
+
+    Returns ``(q, reached, mm, err)`` like :func:`arm_ik`; if no seed reaches
+    the pose, the one with the smallest pose error.
+    """
+    qs, ok, mms, errs = jax.vmap(lambda s: arm_ik(p_target, R_target, s, arm, options))(seeds)
+    err_norm = jnp.linalg.norm(errs, axis=-1)
+    score = jnp.where(ok, mms, -1.0 - err_norm)
+    i = jnp.argmax(score)
+    return qs[i], ok[i], mms[i], errs[i]

@@ -1,0 +1,135 @@
+"""Closed-form small dense linear algebra, unrolled at trace time.
+
+Under ``jax.vmap`` a ``jnp.linalg.solve`` of a 4×4 system becomes a batched
+LAPACK call that, on CPU, loops over lanes; these unrolled versions become
+plain elementwise arithmetic that XLA fuses with the surrounding code
+(``reach-jax bench posture`` prints the difference). Sizes are static.
+
+Two lessons from profiling the LM loop on CPU (XLA emits one fusion per
+output and recomputes shared producers inside each): keep the number of
+divisions small (each is a fusion root: we divide once per pivot and
+multiply by the reciprocal), and avoid XLA's ``sin``/``cos`` (about 20 cycles
+an element) in favour of :func:`sincos` below. Forcing intermediates into
+memory (reductions, barriers) was measured and was slower.
+
+Matrices are nested Python lists of scalars (``M[i][j]``) or arrays with the
+matrix in the last two axes; both work.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def ldl(a, floor: float = 0.0):
+    """LDLᵀ of a symmetric positive (semi-)definite n×n matrix, unrolled.
+
+    Args:
+        a: n×n nested list (or array) of scalars; only the lower triangle is read.
+        floor: pivots below ``floor`` are replaced by ``floor`` (keeps the
+            factorisation and its gradient finite at singular matrices).
+
+    Returns:
+        ``(L, d)``: unit lower-triangular L as nested lists and the pivots d.
+    """
+    n = len(a)
+    L = [[None] * n for _ in range(n)]
+    d = [None] * n
+    for j in range(n):
+        dj = a[j][j]
+        for k in range(j):
+            dj = dj - L[j][k] * L[j][k] * d[k]
+        if floor > 0.0:
+            dj = jnp.maximum(dj, floor)
+        d[j] = dj
+        inv = 1.0 / dj  # one division per pivot; XLA keeps divisions as fusion roots
+        L[j][j] = 1.0
+        for i in range(j + 1, n):
+            v = a[i][j]
+            for k in range(j):
+                v = v - L[i][k] * L[j][k] * d[k]
+            L[i][j] = v * inv
+    return L, d
+
+
+def ldl_solve(L, d, b):
+    """Solve (L D Lᵀ) x = b for a list b of n scalars; returns a list."""
+    n = len(b)
+    y = list(b)
+    for i in range(n):
+        for k in range(i):
+            y[i] = y[i] - L[i][k] * y[k]
+    z = [y[i] * (1.0 / d[i]) for i in range(n)]
+    x = [None] * n
+    for i in reversed(range(n)):
+        v = z[i]
+        for k in range(i + 1, n):
+            v = v - L[k][i] * x[k]
+        x[i] = v
+    return x
+
+
+def spd_solve(a, b):
+    """Solve a x = b for symmetric positive definite a (n×n lists), b (n list)."""
+    L, d = ldl(a)
+    return ldl_solve(L, d, b)
+
+
+def spd_det(a, floor: float = 0.0):
+    """det(a) of a symmetric PSD n×n matrix as the product of LDLᵀ pivots (floored)."""
+    _, d = ldl(a, floor)
+    out = d[0]
+    for v in d[1:]:
+        out = out * v
+    return out
+
+
+def gram(rows):
+    """A Aᵀ for A given as a list of m rows (each an array of length n): m×m lists."""
+    m = len(rows)
+    g = [[None] * m for _ in range(m)]
+    for i in range(m):
+        for j in range(i + 1):
+            g[i][j] = jnp.sum(rows[i] * rows[j], axis=-1)
+            g[j][i] = g[i][j]
+    return g
+
+
+# Taylor coefficients of sin and cos on [-π/2, π/2]; the truncation error of the
+# last kept term is below float32 (resp. float64) rounding there.
+_SIN32 = (1.0, -1 / 6, 1 / 120, -1 / 5040, 1 / 362880, -1 / 39916800)
+_COS32 = (1.0, -1 / 2, 1 / 24, -1 / 720, 1 / 40320, -1 / 3628800, 1 / 479001600)
+_SIN64 = tuple((-1) ** k / float(__import__("math").factorial(2 * k + 1)) for k in range(11))
+_COS64 = tuple((-1) ** k / float(__import__("math").factorial(2 * k)) for k in range(12))
+
+
+def _horner(x2, coeffs):
+    out = coeffs[-1]
+    for c in reversed(coeffs[:-1]):
+        out = c + x2 * out
+    return out
+
+
+def sincos(x):
+    """(sin x, cos x) by range reduction to [-π/2, π/2] and a polynomial.
+
+    XLA's CPU ``sin``/``cos`` cost about 20 cycles an element; this form is
+    plain multiply-adds that vectorise, about 8× faster in the LM loop
+    (``reach-jax bench posture``), with error below 2 ulp-ish of the dtype
+    (tested against ``jnp.sin``/``jnp.cos``). Differentiable (its derivative is
+    the polynomial's, equally accurate).
+    """
+    import math
+
+    wide = jnp.finfo(x.dtype).bits > 32 if hasattr(x, "dtype") else False
+    two_pi = 2.0 * math.pi
+    r = x - two_pi * jnp.round(x * (1.0 / two_pi))  # [-π, π]
+    # Fold into [-π/2, π/2]: sin(π − r) = sin r, cos(π − r) = −cos r.
+    hi = r > 0.5 * math.pi
+    lo = r < -0.5 * math.pi
+    y = jnp.where(hi, math.pi - r, jnp.where(lo, -math.pi - r, r))
+    sign_c = jnp.where(hi | lo, -1.0, 1.0)
+    y2 = y * y
+    s = y * _horner(y2, _SIN64 if wide else _SIN32)
+    c = _horner(y2, _COS64 if wide else _COS32)
+    return s, sign_c * c

@@ -1,0 +1,107 @@
+"""The posture problem: objective (2.7.1, 2.17), constraint (2.7.2), KKT residual (2.9).
+
+    min_Θ f(Θ) = Σ_i W_S,i (θ_i − θ0_i)²        (2.17; W_S = 1 gives 2.7.1)
+    s.t.  g(Θ) = ‖T − P(Θ)‖² − l0² = 0          (2.7.2)
+
+Units: θ1 in metres, θ2 and θ3 in radians, so f mixes m² and rad²; W_S
+(1/m², 1/rad²) is how a user normalises it. g is in m².
+
+Sign convention for λ: this module follows eq. 2.9.1, h_i = ∂f/∂θ_i − λ ∂g/∂θ_i
+(eq. 2.8.2 has +λ; ERRATA.md notes Θ* is the same, only λ changes sign).
+
+The solver's hot loop uses the ``*_terms`` functions, which take and return
+Python lists of scalars so that under ``vmap`` they become fused elementwise
+arithmetic; the array functions below them are the readable public forms.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from reach_jax.kinematics import shoulder_position
+from reach_jax.linalg import sincos
+from reach_jax.robot import Hand, HumanoidModel
+
+
+def shoulder_terms(theta, d12, lb, theta01):
+    """P(Θ) of eq. 2.6 with its first and second derivatives, closed form.
+
+    Args:
+        theta: list (θ1, θ2, θ3) of scalars.
+        d12, lb, theta01: scalars (signed d12 for the hand in use).
+
+    Returns:
+        ``(P, dP, d2P)``: P as a list of 3; dP[i] = ∂P/∂θ_i (list of 3);
+        d2P[(i, j)] = ∂²P/∂θ_i∂θ_j for the non-zero pairs (θ1 enters linearly).
+    """
+    _, t2, t3 = theta
+    (s2, c2), (s3, c3) = sincos(t2), sincos(t3)
+    zero = jnp.zeros_like(t2)
+    P = [lb * s2 - d12 * c2 * s3, d12 * c3, theta[0] + theta01 + lb * c2 + d12 * s2 * s3]
+    dP = [
+        [zero, zero, zero + 1.0],
+        [lb * c2 + d12 * s2 * s3, zero, -lb * s2 + d12 * c2 * s3],
+        [-d12 * c2 * c3, -d12 * s3, d12 * s2 * c3],
+    ]
+    d2P = {
+        (1, 1): [-lb * s2 + d12 * c2 * s3, zero, -lb * c2 - d12 * s2 * s3],
+        (1, 2): [d12 * s2 * c3, zero, d12 * c2 * c3],
+        (2, 2): [d12 * c2 * s3, -d12 * c3, -d12 * s2 * s3],
+    }
+    return P, dP, d2P
+
+
+def constraint_terms(theta, target, l0, d12, lb, theta01):
+    """g (2.7.2), ∇g (list of 3) and ∇²g (3×3 lists) in closed form.
+
+    g = ‖r‖² − l0² with r = T − P, so ∇g_i = −2 r·∂_iP and
+    ∇²g_ij = 2 ∂_iP·∂_jP − 2 r·∂_i∂_jP.
+    """
+    P, dP, d2P = shoulder_terms(theta, d12, lb, theta01)
+    r = [target[k] - P[k] for k in range(3)]
+
+    def dot(a, b):
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+    g = dot(r, r) - l0 * l0
+    grad = [-2.0 * dot(r, dP[i]) for i in range(3)]
+    hess = [[None] * 3 for _ in range(3)]
+    for i in range(3):
+        for j in range(i, 3):
+            v = 2.0 * dot(dP[i], dP[j])
+            if (i, j) in d2P:
+                v = v - 2.0 * dot(r, d2P[(i, j)])
+            hess[i][j] = hess[j][i] = v
+    return g, grad, hess
+
+
+# ----------------------------------------------------------------------------- array forms
+
+
+def objective(theta: jax.Array, theta0: jax.Array, weights: jax.Array) -> jax.Array:
+    """f(Θ) = Σ W_S,i (θ_i − θ0_i)² (eq. 2.17; eq. 2.7.1 when ``weights`` = 1). Scalar."""
+    return jnp.sum(weights * (theta - theta0) ** 2)
+
+
+def constraint(theta: jax.Array, target: jax.Array, l0: jax.Array, robot: HumanoidModel, hand: Hand = "right"):
+    """g(Θ) = ‖T − P(Θ)‖² − l0² (eq. 2.7.2), metres². ``theta`` (3,), ``target`` (3,)."""
+    r = target - shoulder_position(theta, robot, hand)
+    return jnp.sum(r * r) - l0**2
+
+
+def kkt_residual(
+    Q: jax.Array,
+    target: jax.Array,
+    l0: jax.Array,
+    theta0: jax.Array,
+    weights: jax.Array,
+    robot: HumanoidModel,
+    hand: Hand = "right",
+) -> jax.Array:
+    """h(Q) of eq. 2.9 for Q = (θ1, θ2, θ3, λ): (4,) = (∇f − λ∇g, g)."""
+    theta, lam = Q[:3], Q[3]
+    d12 = robot.d12_signed(hand)
+    g, dg, _ = constraint_terms(list(theta), list(target), l0, d12, robot.lb, robot.theta01)
+    stat = 2.0 * weights * (theta - theta0) - lam * jnp.stack(dg)
+    return jnp.concatenate([stat, g[None]])

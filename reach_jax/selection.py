@@ -1,0 +1,415 @@
+"""Posture selection end to end: table lookup → pelvis solve → arm IK → manipulability check.
+
+Single-instance, pure functions (``solve_pelvis_one``, ``select_posture``,
+``select_posture_two_hands``) and their jitted, vmapped batch wrappers
+(``solve_pelvis``, ``select_postures``, ``select_postures_two_hands``) with
+eager validation. Under jit nothing raises: each lane has a
+:class:`~reach_jax.Status`, and a lane's NaN input never reaches another lane.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from reach_jax import validate as V
+from reach_jax.arm import ArmIKOptions, best_of_seeds, reach_rotation, seed_configs
+from reach_jax.errors import ShapeError
+from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
+from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
+from reach_jax.solver import SolverOptions, lm_pelvis
+from reach_jax.status import Status
+from reach_jax.table import ReachTable, lookup_l0, nearest_q, reach_table
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PostureSolution:
+    """Result of a posture query; leading axes are the batch (absent for one instance).
+
+    Attributes:
+        theta: (..., 3) pelvis tasks: θ1 height offset (m), θ2 pitch, θ3 yaw (rad).
+        lam: (...,) Lagrange multiplier λ of eq. 2.9 (sign convention of 2.9.1);
+            (..., 2) for two hands.
+        l0: (...,) shoulder-to-target distance used (m); (..., 2) for two hands.
+        status: (...,) int32 :class:`Status` codes.
+        iterations: (...,) LM iterations until the convergence test held.
+        kkt: (...,) final scaled KKT error (dimensionless).
+        q_arm: (..., 7) arm joint angles (rad), (..., 2, 7) for two hands
+            [right, left]; None from :func:`solve_pelvis`.
+        mm: (...,) achieved manipulability √det(JJᵀ) (eq. 2.1) at the full
+            posture, (..., 2) for two hands; None from :func:`solve_pelvis`.
+        hand_error: (...,) palm position error (m) at the full posture; None
+            from :func:`solve_pelvis`.
+    """
+
+    theta: jax.Array
+    lam: jax.Array
+    l0: jax.Array
+    status: jax.Array
+    iterations: jax.Array
+    kkt: jax.Array
+    q_arm: jax.Array | None = None
+    mm: jax.Array | None = None
+    hand_error: jax.Array | None = None
+
+    @property
+    def ok(self) -> np.ndarray:
+        """Mask of valid answers (CONVERGED or BOUND_LIMITED)."""
+        return Status.is_ok(self.status)
+
+    def summary(self) -> dict[str, int]:
+        """Lanes per status name."""
+        return Status.counts(self.status)
+
+
+# ----------------------------------------------------------------------------- single instance
+
+
+def _all_finite(*xs) -> jax.Array:
+    ok = jnp.array(True)
+    for x in xs:
+        ok = ok & jnp.all(jnp.isfinite(x))
+    return ok
+
+
+def _pelvis(targets, l0s, theta0, weights, robot: HumanoidModel, hands: tuple[str, ...], options: SolverOptions):
+    """lm_pelvis on arrays: targets (m, 3), l0s (m,)."""
+    dt = theta0.dtype
+    f = functools.partial(jnp.asarray, dtype=dt)
+    return lm_pelvis(
+        [[targets[j, k] for k in range(3)] for j in range(len(hands))],
+        [l0s[j] for j in range(len(hands))],
+        [theta0[i] for i in range(3)],
+        [weights[i] for i in range(3)],
+        [f(robot.d12_signed(h)) for h in hands],
+        f(robot.lb),
+        f(robot.theta01),
+        [f(robot.theta_min[i]) for i in range(3)],
+        [f(robot.theta_max[i]) for i in range(3)],
+        options,
+    )
+
+
+_SAFE_TARGET = (0.3, -0.3, 0.6)
+
+
+def solve_pelvis_one(
+    target: jax.Array,
+    l0: jax.Array,
+    theta0: jax.Array,
+    weights: jax.Array,
+    robot: HumanoidModel,
+    hand: Hand = "right",
+    options: SolverOptions = SolverOptions(),
+) -> PostureSolution:
+    """The reduced problem for one target: min f(Θ) s.t. ‖T − P(Θ)‖ = l0 within bounds (eq. 2.7–2.12).
+
+    Args:
+        target: (3,) T (m, world frame). l0: shoulder-to-target distance (m).
+        theta0: (3,) initial posture Θ0. weights: (3,) W_S (eq. 2.17).
+
+    Returns:
+        A :class:`PostureSolution` without arm fields. A non-finite input gives
+        ``NONFINITE_INPUT`` and NaN outputs for this lane only.
+    """
+    finite = _all_finite(target, l0, theta0, weights)
+    target = jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype))
+    l0 = jnp.where(finite, l0, 0.5)
+    theta0 = jnp.where(finite, theta0, 0.0)
+    weights = jnp.where(finite, weights, 1.0)
+    out = _pelvis(target[None], l0[None], theta0, weights, robot, (hand,), options)
+    nan = jnp.asarray(jnp.nan, theta0.dtype)
+    return PostureSolution(
+        theta=jnp.where(finite, out["theta"], nan),
+        lam=jnp.where(finite, out["lam"][0], nan),
+        l0=jnp.where(finite, l0, nan),
+        status=jnp.where(finite, out["status"], Status.NONFINITE_INPUT).astype(jnp.int32),
+        iterations=out["iterations"],
+        kkt=jnp.where(finite, out["kkt"], nan),
+    )
+
+
+def _arm(target, theta, rpy, l0, table: ReachTable, robot: HumanoidModel, hand: str, ik: ArmIKOptions):
+    """Arm IK at the selected pelvis posture, in the torso frame. Returns (q, reached, mm, pos_err)."""
+    P = shoulder_position(theta, robot, hand)
+    R_P = pelvis_rotation(theta)
+    T_local = R_P.T @ (target - P)
+    dist = jnp.linalg.norm(T_local)
+    u = T_local / jnp.where(dist > 0, dist, 1.0)
+    R_target = reach_rotation(u) @ rot_xyz(rpy)
+    seeds = seed_configs(nearest_q(table, rpy, l0), u)
+    arm = jax.tree_util.tree_map(lambda x: jnp.asarray(x, theta.dtype), robot.arm_for(hand))
+    q, reached, mm, err = best_of_seeds(T_local, R_target, seeds, arm, ik)
+    return q, reached, mm, jnp.linalg.norm(err[:3])
+
+
+def _arm_status(status, mm_ok, reached, mm, mm_des, mm_rtol):
+    status = jnp.where(Status.is_ok_jax(status) & ~reached, Status.ARM_IK_FAILED, status)
+    status = jnp.where(Status.is_ok_jax(status) & (mm < mm_des * (1.0 - mm_rtol)), Status.MM_SHORTFALL, status)
+    return jnp.where(mm_ok, status, Status.MM_TOO_HIGH).astype(jnp.int32)
+
+
+def select_posture(
+    target: jax.Array,
+    mm_des: jax.Array,
+    orientation: jax.Array,
+    theta0: jax.Array,
+    weights: jax.Array,
+    robot: HumanoidModel,
+    table: ReachTable,
+    hand: Hand = "right",
+    options: SolverOptions = SolverOptions(),
+    ik_options: ArmIKOptions = ArmIKOptions(),
+    mm_rtol: float = 0.02,
+    passes: int = 2,
+) -> PostureSolution:
+    """Full posture for one target: l0 = g⁻¹(mm_des, orientation) (eq. 2.3), pelvis, arm, check.
+
+    Args:
+        target: (3,) reaching point (m). mm_des: desired manipulability (eq. 2.1).
+        orientation: (3,) hand orientation (rad) in the reach frame, as in the table.
+        theta0, weights: (3,) Θ0 and W_S. table: the reach table of ``hand``.
+        mm_rtol: relative tolerance: a converged lane has mm ≥ mm_des·(1 − mm_rtol).
+        passes: table → pelvis → arm passes. The table holds the best
+            manipulability for a hand straight below the shoulder; in other
+            directions the arm can fall short, and each further pass asks the
+            table for mm_des·(mm_des / mm_achieved) (so a shorter l0).
+    """
+    finite = _all_finite(target, mm_des, orientation)
+    mm_safe = jnp.where(finite, mm_des, 0.0)
+    rpy = jnp.where(finite, orientation, 0.0)
+    tgt = jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype))
+    ask = mm_safe
+    for _ in range(passes):
+        # Pass k > 1 asks the table for more manipulability where the arm fell short, so
+        # l0 shrinks; lanes that met mm_des repeat the same computation (fixed budget).
+        l0, mm_ok = lookup_l0(table, ask, rpy)
+        red = solve_pelvis_one(jnp.where(finite, target, jnp.nan), l0, theta0, weights, robot, hand, options)
+        theta_safe = jnp.where(jnp.isfinite(red.theta), red.theta, 0.0)
+        q, reached, mm, perr = _arm(tgt, theta_safe, rpy, l0, table, robot, hand, ik_options)
+        short = reached & (mm < mm_safe * (1.0 - mm_rtol)) & (mm > 0)
+        ask = jnp.where(short, ask * jnp.minimum(mm_safe / jnp.where(short, mm, 1.0), 1.5), ask)
+    status = _arm_status(red.status, mm_ok, reached, mm, mm_safe, mm_rtol)
+    bad = ~finite | (red.status == Status.NONFINITE_INPUT)
+    nan = jnp.asarray(jnp.nan, q.dtype)
+    return dataclasses.replace(
+        red,
+        status=jnp.where(bad, Status.NONFINITE_INPUT, status).astype(jnp.int32),
+        q_arm=jnp.where(bad, nan, q),
+        mm=jnp.where(bad, nan, mm),
+        hand_error=jnp.where(bad, nan, perr),
+    )
+
+
+def select_posture_two_hands(
+    targets: jax.Array,
+    mm_des: jax.Array,
+    orientations: jax.Array,
+    theta0: jax.Array,
+    weights: jax.Array,
+    robot: HumanoidModel,
+    tables: tuple[ReachTable, ReachTable],
+    options: SolverOptions = SolverOptions(),
+    ik_options: ArmIKOptions = ArmIKOptions(),
+    mm_rtol: float = 0.02,
+) -> PostureSolution:
+    """Both hands on two points with one pelvis posture (Fig. 7c): two constraints 2.7.2, λ ∈ R².
+
+    Args:
+        targets: (2, 3) [right, left] reaching points (m). mm_des: (2,).
+        orientations: (2, 3) hand orientations (rad). tables: (right, left).
+    """
+    finite = _all_finite(targets, mm_des, orientations, theta0, weights)
+    tg = jnp.where(finite, targets, jnp.asarray([[0.3, -0.3, 0.6], [0.3, 0.3, 0.6]], targets.dtype))
+    mm_safe = jnp.where(finite, mm_des, 0.0)
+    rpy = jnp.where(finite, orientations, 0.0)
+    th0 = jnp.where(finite, theta0, 0.0)
+    w = jnp.where(finite, weights, 1.0)
+    lk = [lookup_l0(tables[j], mm_safe[j], rpy[j]) for j in range(2)]
+    l0 = jnp.stack([lk[0][0], lk[1][0]])
+    mm_ok = lk[0][1] & lk[1][1]
+    out = _pelvis(tg, l0, th0, w, robot, HANDS, options)
+    arms = [_arm(tg[j], out["theta"], rpy[j], l0[j], tables[j], robot, HANDS[j], ik_options) for j in range(2)]
+    status = out["status"]
+    for j in range(2):
+        status = _arm_status(status, mm_ok, arms[j][1], arms[j][2], mm_safe[j], mm_rtol)
+    nan = jnp.asarray(jnp.nan, th0.dtype)
+
+    def mask(x):
+        return jnp.where(finite, x, nan)
+
+    return PostureSolution(
+        theta=mask(out["theta"]),
+        lam=mask(out["lam"]),
+        l0=mask(l0),
+        status=jnp.where(finite, status, Status.NONFINITE_INPUT).astype(jnp.int32),
+        iterations=out["iterations"],
+        kkt=mask(out["kkt"]),
+        q_arm=mask(jnp.stack([a[0] for a in arms])),
+        mm=mask(jnp.stack([a[2] for a in arms])),
+        hand_error=mask(jnp.maximum(arms[0][3], arms[1][3])),
+    )
+
+
+# ----------------------------------------------------------------------------- batch wrappers
+
+
+@functools.partial(jax.jit, static_argnames=("hand", "options"))
+def _solve_pelvis_batch(targets, l0, theta0, weights, robot, hand, options):
+    return jax.vmap(solve_pelvis_one, in_axes=(0, 0, 0, 0, None, None, None))(
+        targets, l0, theta0, weights, robot, hand, options
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol"))
+def _select_batch(targets, mm_des, orientation, theta0, weights, robot, table, hand, options, ik_options, mm_rtol):
+    fn = functools.partial(
+        select_posture, hand=hand, options=options, ik_options=ik_options, mm_rtol=mm_rtol
+    )
+    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(targets, mm_des, orientation, theta0, weights, robot, table)
+
+
+@functools.partial(jax.jit, static_argnames=("options", "ik_options", "mm_rtol"))
+def _select_two_batch(targets, mm_des, orientations, theta0, weights, robot, tables, options, ik_options, mm_rtol):
+    fn = functools.partial(select_posture_two_hands, options=options, ik_options=ik_options, mm_rtol=mm_rtol)
+    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(targets, mm_des, orientations, theta0, weights, robot, tables)
+
+
+def _common(targets, theta0, weights, robot, *extra):
+    robot = (robot if robot is not None else drc_hubo()).validate()
+    t = V.points(targets)
+    n = t.shape[0]
+    th0 = V.per_lane(theta0, n, "theta0", 3, default=np.zeros(3))
+    w = V.per_lane(weights, n, "weights", 3, default=np.ones(3))
+    V.positive(w, "weights")
+    dtype = V.float_dtype(targets, theta0, weights, *extra)
+    return robot.astype(dtype), t, n, th0, w, dtype
+
+
+def solve_pelvis(
+    targets,
+    l0,
+    theta0=None,
+    weights=None,
+    robot: HumanoidModel | None = None,
+    hand: Hand = "right",
+    options: SolverOptions | None = None,
+) -> PostureSolution:
+    """Batched reduced solve with explicit l0 (eq. 2.7–2.12, bounded).
+
+    Args:
+        targets: (N, 3) or (3,) reaching points (m).
+        l0: scalar or (N,) shoulder-to-target distances (m), > 0.
+        theta0: (3,) or (N, 3) initial postures; default zeros (standing).
+        weights: (3,) or (N, 3) W_S of eq. 2.17 (> 0); default ones.
+        robot: default :func:`reach_jax.drc_hubo`. hand: "right" or "left".
+
+    Returns:
+        :class:`PostureSolution` with leading axis N (q_arm, mm, hand_error None).
+    """
+    check_hand(hand)
+    robot, t, n, th0, w, dtype = _common(targets, theta0, weights, robot, l0)
+    l0a = V.per_lane(l0, n, "l0")
+    V.positive(l0a, "l0")
+    to = functools.partial(V.to_jax, dtype=dtype)
+    return _solve_pelvis_batch(to(t), to(l0a), to(th0), to(w), robot, hand, options or SolverOptions())
+
+
+def select_postures(
+    targets,
+    mm_des,
+    robot: HumanoidModel | None = None,
+    hand: Hand = "right",
+    table: ReachTable | None = None,
+    orientation=None,
+    theta0=None,
+    weights=None,
+    options: SolverOptions | None = None,
+    ik_options: ArmIKOptions | None = None,
+    mm_rtol: float = 0.02,
+) -> PostureSolution:
+    """Batched full posture selection (paper Fig. 4 plus arm IK), jitted.
+
+    Args:
+        targets: (N, 3) or (3,) reaching points (m, world frame).
+        mm_des: scalar or (N,) desired manipulability (eq. 2.1), > 0.
+        robot: default :func:`reach_jax.drc_hubo`. hand: "right" or "left".
+        table: the reach table for (robot, hand); default :func:`reach_table`
+            (built once, cached on disk).
+        orientation: (3,) or (N, 3) hand orientation (rad) in the reach frame,
+            within the table's angle range; default zeros.
+        theta0, weights: as in :func:`solve_pelvis`.
+        mm_rtol: converged lanes have mm ≥ mm_des·(1 − mm_rtol).
+    """
+    check_hand(hand)
+    robot, t, n, th0, w, dtype = _common(targets, theta0, weights, robot, mm_des)
+    table = (table if table is not None else reach_table(robot, hand)).check(robot, hand).astype(dtype)
+    mm = V.per_lane(mm_des, n, "mm_des")
+    V.positive(mm, "mm_des")
+    rpy = _orientation(orientation, n, table)
+    to = functools.partial(V.to_jax, dtype=dtype)
+    return _select_batch(
+        to(t), to(mm), to(rpy), to(th0), to(w), robot, table, hand,
+        options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol),
+    )  # fmt: skip
+
+
+def select_postures_two_hands(
+    targets_right,
+    targets_left,
+    mm_des,
+    robot: HumanoidModel | None = None,
+    tables: tuple[ReachTable, ReachTable] | None = None,
+    orientations=None,
+    theta0=None,
+    weights=(1.0, 1.0, 100.0),
+    options: SolverOptions | None = None,
+    ik_options: ArmIKOptions | None = None,
+    mm_rtol: float = 0.02,
+) -> PostureSolution:
+    """Two-hand reaching (Fig. 7c): one pelvis posture, each hand on its point.
+
+    The default W_S = (1, 1, 100) makes yaw expensive, as Fig. 7b does to keep
+    the torso square to an object held with both hands.
+
+    Args:
+        targets_right, targets_left: (N, 3) or (3,) points (m).
+        mm_des: scalar, (2,) [right, left] or (N, 2).
+        tables: (right, left) reach tables; default built/cached.
+        orientations: (2, 3) or (N, 2, 3) hand orientations (rad); default zeros.
+    """
+    robot, tr, n, th0, w, dtype = _common(targets_right, theta0, weights, robot, mm_des)
+    tl = V.points(targets_left, "targets_left")
+    if tl.shape != tr.shape:
+        raise ShapeError(f"targets_left: shape {tl.shape} differs from targets_right {tr.shape}")
+    if tables is None:
+        tables = (reach_table(robot, "right"), reach_table(robot, "left"))
+    tables = tuple(tb.check(robot, h).astype(dtype) for tb, h in zip(tables, HANDS))
+    mm = V.per_lane(mm_des, n, "mm_des", 2)
+    V.positive(mm, "mm_des")
+    rpy = np.stack([_orientation(None if orientations is None else np.asarray(orientations)[..., j, :], n, tables[j])
+                    for j in range(2)], axis=1)  # fmt: skip
+    to = functools.partial(V.to_jax, dtype=dtype)
+    return _select_two_batch(
+        to(np.stack([tr, tl], axis=1)), to(mm), to(rpy), to(th0), to(w), robot, tables,
+        options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol),
+    )  # fmt: skip
+
+
+def _orientation(orientation, n: int, table: ReachTable) -> np.ndarray:
+    rpy = V.per_lane(orientation, n, "orientation", 3, default=np.zeros(3))
+    lim = float(np.max(np.abs(np.asarray(table.angles)))) + 1e-6
+    finite = np.isfinite(rpy)
+    if np.any(np.abs(rpy[finite]) > lim):
+        from reach_jax.errors import InvalidParameterError
+
+        raise InvalidParameterError(
+            f"orientation: angles must lie within the reach table's ±{np.rad2deg(lim):.0f}° (got "
+            f"{np.rad2deg(np.max(np.abs(rpy[finite]))):.1f}°)"
+        )
+    return rpy

@@ -1,0 +1,241 @@
+"""The Levenberg–Marquardt KKT solve of the pelvis tasks (eq. 2.9–2.12, Fig. 4).
+
+Unknowns Q = (θ1, θ2, θ3, λ_1..λ_m), one λ per hand (m = 1, or 2 for
+two-hand reaching, Fig. 7c). Residual X = h(Q) (eq. 2.9), error Q_e = −h(Q),
+step (eq. 2.11, Gauss–Newton meant, ERRATA.md)
+
+    ΔQ = (Jᵀ W_E J + W_N)⁻¹ Jᵀ W_E Q_e,    J = ∂h/∂Q,
+
+with closed-form derivatives of eq. 2.6 and an unrolled LDLᵀ solve.
+
+Extensions over the paper, all inside a fixed iteration budget (no
+``while_loop``, so a vmapped batch costs ``max_iter`` iterations per lane):
+
+* Pelvis bounds by an active set: a variable that a step pushes past its
+  bound is clipped and its stationarity row is replaced by θ_i = bound; it is
+  released when its bound multiplier (the stationarity residual) has the
+  wrong sign.
+* A step-length limit ``max_step`` (per component, m or rad) keeps the first
+  steps from jumping to a far KKT branch.
+* A second-order test (Finsler: the Lagrangian Hessian plus a large penalty
+  on the constraint normals is positive definite), so that a maximum or saddle
+  of f on g = 0 is reported as ``NOT_MINIMUM`` and never as converged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from reach_jax import linalg
+from reach_jax.posture import constraint_terms
+from reach_jax.status import Status
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Static settings of the pelvis LM solve (hashable; changing one recompiles).
+
+    Attributes:
+        max_iter: fixed number of LM iterations per lane.
+        damping: W_N = damping · I of eq. 2.11.
+        residual_weights: diagonal of W_E (eq. 2.11–2.12), length 3 + m, or
+            None for identity.
+        max_step: largest |Δθ_i| of one step (m for θ1, rad for θ2, θ3).
+        tol: convergence tolerance on the scaled KKT residual; None picks
+            1e-5 for float32 and 1e-10 for float64.
+        reach_tol: final shoulder-distance error (m) above which a lane that
+            did not converge is reported ``UNREACHABLE`` rather than ``MAX_ITER``.
+        unroll: unroll factor of the iteration loop (a speed knob).
+    """
+
+    max_iter: int = 12
+    damping: float = 1e-9
+    residual_weights: tuple[float, ...] | None = None
+    max_step: float = 0.35
+    tol: float | None = None
+    reach_tol: float = 1e-3
+    unroll: int = 1
+    track_iterations: bool = True
+
+    def tolerance(self, dtype) -> float:
+        if self.tol is not None:
+            return self.tol
+        return 1e-5 if jnp.finfo(dtype).bits == 32 else 1e-10
+
+
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+class _Problem:
+    """The data of one lane, as lists of scalars (see posture.py)."""
+
+    def __init__(self, targets, l0, theta0, weights, d12, lb, theta01, lo, hi):
+        self.m = len(l0)
+        self.T, self.l0, self.d12 = targets, l0, d12
+        self.th0, self.w = theta0, weights
+        self.lb, self.theta01, self.lo, self.hi = lb, theta01, lo, hi
+
+    def lagrangian_terms(self, th, lam):
+        """Stationarity (list 3), Lagrangian Hessian (3×3), constraint values and gradients."""
+        cons = [
+            constraint_terms(th, self.T[j], self.l0[j], self.d12[j], self.lb, self.theta01)
+            for j in range(self.m)
+        ]
+        stat, hess = [], [[None] * 3 for _ in range(3)]
+        for i in range(3):
+            s = 2.0 * self.w[i] * (th[i] - self.th0[i])
+            for j in range(self.m):
+                s = s - lam[j] * cons[j][1][i]
+            stat.append(s)
+            for k in range(3):
+                v = (2.0 * self.w[i]) if i == k else 0.0
+                for j in range(self.m):
+                    v = v - lam[j] * cons[j][2][i][k]
+                hess[i][k] = v
+        return stat, hess, [c[0] for c in cons], [c[1] for c in cons]
+
+    def rows(self, th, act, stat, hess, dgs):
+        """Rows of h(Q) (eq. 2.9) and J = ∂h/∂Q with active bounds as θ_i = bound (n and n×n lists)."""
+        zero = jnp.zeros_like(th[0])
+        h, J = [], []
+        for i in range(3):
+            active = act[i] != 0
+            bound = jnp.where(act[i] > 0, self.hi[i], self.lo[i])
+            h.append(jnp.where(active, th[i] - bound, stat[i]))
+            row = [jnp.where(active, 1.0 if k == i else 0.0, hess[i][k]) for k in range(3)]
+            row += [jnp.where(active, zero, -dgs[j][i]) for j in range(self.m)]
+            J.append(row)
+        for j in range(self.m):
+            J.append(list(dgs[j]) + [zero] * self.m)
+        return h, J
+
+
+def _lm_step(h, J, w_e, damping):
+    """ΔQ = (Jᵀ W_E J + W_N)⁻¹ Jᵀ W_E (−h), eq. 2.11, unrolled."""
+    n = len(h)
+    wj = [[J[r][c] * w_e[r] for c in range(n)] for r in range(n)]
+    A = [[None] * n for _ in range(n)]
+    for a in range(n):
+        for b in range(a + 1):
+            v = sum(wj[r][a] * J[r][b] for r in range(n))
+            if a == b:
+                v = v + damping
+            A[a][b] = A[b][a] = v
+    rhs = [-sum(wj[r][a] * h[r] for r in range(n)) for a in range(n)]
+    return linalg.spd_solve(A, rhs)
+
+
+def _second_order_ok(hess, dgs, act, rho=1e3):
+    """Finsler test: H + ρ·s·(Σ n_j n_jᵀ + Σ_active e_i e_iᵀ) ≻ 0, n_j the unit constraint normals."""
+    scale = 1.0 + jnp.maximum(jnp.maximum(jnp.abs(hess[0][0]), jnp.abs(hess[1][1])), jnp.abs(hess[2][2]))
+    A = [[hess[i][k] for k in range(3)] for i in range(3)]
+    for dg in dgs:
+        inv = 1.0 / jnp.maximum(_dot3(dg, dg), 1e-30)
+        for i in range(3):
+            for k in range(3):
+                A[i][k] = A[i][k] + rho * scale * dg[i] * dg[k] * inv
+    for i in range(3):
+        A[i][i] = A[i][i] + jnp.where(act[i] != 0, rho * scale, 0.0)
+    _, d = linalg.ldl(A)
+    return (d[0] > 0) & (d[1] > 0) & (d[2] > 0)
+
+
+def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: SolverOptions):
+    """One lane of the bounded KKT–LM solve. Inputs are lists of scalars.
+
+    Args:
+        targets: m lists of 3 target coordinates (metres, world frame).
+        l0: m shoulder-to-target distances (metres).
+        theta0, weights: 3 scalars each: initial posture Θ0 and W_S.
+        d12: m signed shoulder offsets; lb, theta01: scalars (metres).
+        lo, hi: 3 scalars each: pelvis bounds.
+
+    Returns:
+        dict with ``theta`` (3,), ``lam`` (m,), ``active`` (3,) int8 (−1 lower,
+        +1 upper), ``status`` int32, ``iterations`` (first iteration at which
+        the convergence test held, else max_iter), ``kkt`` (scaled residual norm).
+    """
+    prob = _Problem(targets, l0, theta0, weights, d12, lb, theta01, lo, hi)
+    m, n = prob.m, 3 + prob.m
+    dtype = jnp.result_type(theta0[0])
+    tol = options.tolerance(dtype)
+    w_e = list(options.residual_weights) if options.residual_weights is not None else [1.0] * n
+    if len(w_e) != n:
+        raise ValueError(f"residual_weights must have length {n}")
+    # Residual scales for the convergence test: stationarity ~ 2·max W_S·(m or rad), g ~ l0².
+    s_scale = 1.0 / (2.0 * jnp.maximum(jnp.maximum(weights[0], weights[1]), weights[2]))
+    g_scale = [1.0 / jnp.maximum(v * v, 1e-2) for v in l0]
+
+    def release(act, stat):
+        """Free active bounds whose multiplier has the wrong sign (θ_i would rather move inside)."""
+        return [
+            jnp.where(((a < 0) & (s < -tol / s_scale)) | ((a > 0) & (s > tol / s_scale)), 0, a).astype(jnp.int8)
+            for a, s in zip(act, stat)
+        ]
+
+    def error(act, stat, gs):
+        """Scaled KKT error: free stationarity, wrong-signed bound multipliers, constraint values."""
+        err = jnp.zeros_like(stat[0])
+        for i in range(3):
+            wrong_sign = jnp.where(act[i] > 0, jnp.maximum(stat[i], 0.0), jnp.maximum(-stat[i], 0.0))
+            err = jnp.maximum(err, jnp.abs(jnp.where(act[i] != 0, wrong_sign, stat[i])) * s_scale)
+        for j in range(m):
+            err = jnp.maximum(err, jnp.abs(gs[j]) * g_scale[j])
+        return err
+
+    def body(k, state):
+        th, lam, act, it = state
+        stat, hess, gs, dgs = prob.lagrangian_terms(th, lam)
+        act = release(act, stat)
+        h, J = prob.rows(th, act, stat, hess, dgs)
+        h = h + gs
+        if options.track_iterations:
+            it = jnp.where((it == options.max_iter) & (error(act, stat, gs) <= tol), k, it)
+        dq = _lm_step(h, J, w_e, options.damping)
+        big = jnp.maximum(jnp.maximum(jnp.abs(dq[0]), jnp.abs(dq[1])), jnp.abs(dq[2]))
+        shrink = jnp.minimum(1.0, options.max_step / jnp.maximum(big, 1e-30))
+        new_th, new_act = [], []
+        for i in range(3):
+            t = th[i] + shrink * dq[i]
+            new_act.append(jnp.where(t < lo[i], -1, jnp.where(t > hi[i], 1, act[i])).astype(jnp.int8))
+            new_th.append(jnp.clip(t, lo[i], hi[i]))
+        new_lam = [lam[j] + shrink * dq[3 + j] for j in range(m)]
+        return new_th, new_lam, new_act, it
+
+    th = [jnp.clip(theta0[i], lo[i], hi[i]) for i in range(3)]
+    zero = jnp.zeros_like(th[0])
+    act = [jnp.zeros_like(zero, jnp.int8)] * 3
+    lam = [zero] * m
+    it0 = jnp.full_like(zero, options.max_iter, jnp.int32)
+    th, lam, act, it = lax.fori_loop(0, options.max_iter, body, (th, lam, act, it0), unroll=options.unroll)
+
+    stat, hess, gs, dgs = prob.lagrangian_terms(th, lam)
+    err = error(act, stat, gs)
+    kkt_ok = err <= tol
+    second_ok = _second_order_ok(hess, dgs, act)
+    dist_err = jnp.zeros_like(gs[0])
+    for j in range(m):
+        dist_err = jnp.maximum(dist_err, jnp.abs(jnp.sqrt(jnp.maximum(gs[j] + l0[j] * l0[j], 0.0)) - l0[j]))
+    any_active = (act[0] != 0) | (act[1] != 0) | (act[2] != 0)
+    status = jnp.where(
+        kkt_ok & second_ok,
+        jnp.where(any_active, Status.BOUND_LIMITED, Status.CONVERGED),
+        jnp.where(
+            dist_err > options.reach_tol,
+            Status.UNREACHABLE,
+            jnp.where(kkt_ok, Status.NOT_MINIMUM, Status.MAX_ITER),
+        ),
+    ).astype(jnp.int32)
+    return dict(
+        theta=jnp.stack(th, axis=-1),
+        lam=jnp.stack(lam, axis=-1),
+        active=jnp.stack(act, axis=-1),
+        status=status,
+        iterations=it,
+        kkt=err,
+    )

@@ -1,0 +1,37 @@
+"""Shared fixtures. x64 is enabled for the whole session so oracle tests can run in float64;
+float32 tests pass float32 arrays explicitly (reach_jax picks the dtype from its inputs)."""
+
+import jax
+import numpy as np
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+import reach_jax as rj  # noqa: E402
+
+SMALL_DISTANCES = tuple(np.round(np.arange(0.30, 0.7401, 0.04), 4).tolist())
+SMALL_ANGLES = tuple(np.deg2rad([-60.0, 0.0, 60.0]).tolist())
+
+
+@pytest.fixture(scope="session")
+def robot():
+    return rj.drc_hubo()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache_dir(tmp_path_factory):
+    """Keep reach-table caches of the test session out of the user's cache."""
+    import os
+
+    os.environ["REACH_JAX_CACHE"] = str(tmp_path_factory.mktemp("reach_jax_cache"))
+
+
+@pytest.fixture(scope="session")
+def small_table(robot):
+    """A coarse reach table (3 angles per axis, 12 distances) for the right hand: a few seconds to build."""
+    return rj.build_table(robot, "right", distances=SMALL_DISTANCES, angles=SMALL_ANGLES, progress=False)
+
+
+@pytest.fixture(scope="session")
+def small_table_left(robot):
+    return rj.build_table(robot, "left", distances=SMALL_DISTANCES, angles=SMALL_ANGLES, progress=False)
