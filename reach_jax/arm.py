@@ -18,7 +18,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from reach_jax import linalg
-from reach_jax.kinematics import arm_fk, arm_jacobian, rot_y, rot_x
+from reach_jax.kinematics import arm_fk, arm_jacobian, rot_x, rot_y
 from reach_jax.manipulability import log_manipulability_reg, manipulability_from_jacobian
 from reach_jax.robot import ArmChain
 

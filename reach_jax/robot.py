@@ -149,9 +149,7 @@ def drc_hubo() -> HumanoidModel:
     0.28 m above the floor), pitch θ2 ∈ [-1.2, 1.2] rad, yaw θ3 ∈ [-1.5, 1.5] rad.
     The pitch and yaw bounds are estimates for a waist and hips of this size.
     """
-    axes = np.array(
-        [[0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 1, 0], [0, 0, 1], [0, 1, 0], [1, 0, 0]], dtype=np.float64
-    )
+    axes = np.array([[0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 1, 0], [0, 0, 1], [0, 1, 0], [1, 0, 0]], dtype=np.float64)
     offsets = np.array(
         [
             [0.0, 0.0, 0.0],  # shoulder point -> shoulder pitch
@@ -172,7 +170,15 @@ def drc_hubo() -> HumanoidModel:
         offsets=jnp.asarray(offsets),
         q_min=jnp.asarray(limits[:, 0]),
         q_max=jnp.asarray(limits[:, 1]),
-        names=("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow_pitch", "wrist_yaw", "wrist_pitch", "hand_roll"),
+        names=(
+            "shoulder_pitch",
+            "shoulder_roll",
+            "shoulder_yaw",
+            "elbow_pitch",
+            "wrist_yaw",
+            "wrist_pitch",
+            "hand_roll",
+        ),
     )
     f = jnp.asarray
     return HumanoidModel(

@@ -184,16 +184,27 @@ def select_posture(
     mm_safe = jnp.where(finite, mm_des, 0.0)
     rpy = jnp.where(finite, orientation, 0.0)
     tgt = jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype))
-    ask = mm_safe
-    for _ in range(passes):
-        # Pass k > 1 asks the table for more manipulability where the arm fell short, so
-        # l0 shrinks; lanes that met mm_des repeat the same computation (fixed budget).
+
+    def one_pass(ask):
         l0, mm_ok = lookup_l0(table, ask, rpy)
         red = solve_pelvis_one(jnp.where(finite, target, jnp.nan), l0, theta0, weights, robot, hand, options)
         theta_safe = jnp.where(jnp.isfinite(red.theta), red.theta, 0.0)
         q, reached, mm, perr = _arm(tgt, theta_safe, rpy, l0, table, robot, hand, ik_options)
+        return red, mm_ok, q, reached, mm, perr
+
+    def refine(_, carry):
+        # Each pass asks the table for more manipulability where the arm fell short (so l0
+        # shrinks); lanes that met mm_des repeat the same computation (fixed budget, and one
+        # compiled copy of the pipeline).
+        ask, _ = carry
+        res = one_pass(ask)
+        reached, mm = res[3], res[4]
         short = reached & (mm < mm_safe * (1.0 - mm_rtol)) & (mm > 0)
         ask = jnp.where(short, ask * jnp.minimum(mm_safe / jnp.where(short, mm, 1.0), 1.5), ask)
+        return ask, res
+
+    init = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(one_pass, mm_safe))
+    _, (red, mm_ok, q, reached, mm, perr) = jax.lax.fori_loop(0, passes, refine, (mm_safe, init))
     status = _arm_status(red.status, mm_ok, reached, mm, mm_safe, mm_rtol)
     bad = ~finite | (red.status == Status.NONFINITE_INPUT)
     nan = jnp.asarray(jnp.nan, q.dtype)
@@ -268,16 +279,18 @@ def _solve_pelvis_batch(targets, l0, theta0, weights, robot, hand, options):
 
 @functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol"))
 def _select_batch(targets, mm_des, orientation, theta0, weights, robot, table, hand, options, ik_options, mm_rtol):
-    fn = functools.partial(
-        select_posture, hand=hand, options=options, ik_options=ik_options, mm_rtol=mm_rtol
+    fn = functools.partial(select_posture, hand=hand, options=options, ik_options=ik_options, mm_rtol=mm_rtol)
+    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(
+        targets, mm_des, orientation, theta0, weights, robot, table
     )
-    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(targets, mm_des, orientation, theta0, weights, robot, table)
 
 
 @functools.partial(jax.jit, static_argnames=("options", "ik_options", "mm_rtol"))
 def _select_two_batch(targets, mm_des, orientations, theta0, weights, robot, tables, options, ik_options, mm_rtol):
     fn = functools.partial(select_posture_two_hands, options=options, ik_options=ik_options, mm_rtol=mm_rtol)
-    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(targets, mm_des, orientations, theta0, weights, robot, tables)
+    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(
+        targets, mm_des, orientations, theta0, weights, robot, tables
+    )
 
 
 def _common(targets, theta0, weights, robot, *extra):

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
 import jax.numpy as jnp
 from jax import lax
 
@@ -82,10 +81,7 @@ class _Problem:
 
     def lagrangian_terms(self, th, lam):
         """Stationarity (list 3), Lagrangian Hessian (3×3), constraint values and gradients."""
-        cons = [
-            constraint_terms(th, self.T[j], self.l0[j], self.d12[j], self.lb, self.theta01)
-            for j in range(self.m)
-        ]
+        cons = [constraint_terms(th, self.T[j], self.l0[j], self.d12[j], self.lb, self.theta01) for j in range(self.m)]
         stat, hess = [], [[None] * 3 for _ in range(3)]
         for i in range(3):
             s = 2.0 * self.w[i] * (th[i] - self.th0[i])

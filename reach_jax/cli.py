@@ -1,0 +1,286 @@
+"""The ``reach-jax`` command: solve, table, bench.
+
+Bad input ends in a one-line ``reach-jax: error: ...`` on stderr and exit
+status 2; nothing prints a traceback for a user's mistake.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from reach_jax.errors import ReachJaxError, ShapeError
+
+CHUNK = 65_536
+
+
+class CLIError(ReachJaxError):
+    """A command-line input error (file missing, bad columns)."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="reach-jax", description="Humanoid reaching-posture selection (Lee & Oh) in JAX.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    s = sub.add_parser("solve", help="select the posture for one target or a CSV of targets")
+    src = s.add_mutually_exclusive_group(required=True)
+    src.add_argument("--target", nargs=3, type=float, metavar=("X", "Y", "Z"), help="reaching point (m)")
+    src.add_argument("--targets", type=pathlib.Path, help="CSV with columns x,y,z (m), header optional")
+    s.add_argument("--mm", type=float, default=0.04, help="desired manipulability √det(JJᵀ) (default 0.04)")
+    s.add_argument("--hand", default="right", help="right or left")
+    s.add_argument("--orientation", nargs=3, type=float, default=(0.0, 0.0, 0.0), metavar=("RX", "RY", "RZ"),
+                   help="hand orientation in the reach frame (degrees)")  # fmt: skip
+    s.add_argument("--theta0", nargs=3, type=float, default=(0.0, 0.0, 0.0), metavar=("H", "PITCH", "YAW"),
+                   help="initial posture: height offset (m), pitch, yaw (degrees)")  # fmt: skip
+    s.add_argument("--weights", nargs=3, type=float, default=(1.0, 1.0, 1.0), metavar=("W1", "W2", "W3"),
+                   help="W_S of eq. 2.17")  # fmt: skip
+    s.add_argument("--table", type=pathlib.Path, help="reach table .npz (default: cached, built on first use)")
+    s.add_argument("--json", action="store_true", help="print JSON")
+    s.add_argument("--out", type=pathlib.Path, help="write results to this CSV (batch)")
+    s.add_argument("--float64", action="store_true", help="solve in float64")
+
+    t = sub.add_parser("table", help="build (or load from cache) the reach table g of eq. 2.3")
+    t.add_argument("--hand", default="right")
+    t.add_argument("--out", type=pathlib.Path, help="also save it to this .npz")
+    t.add_argument("--rebuild", action="store_true", help="ignore the cache")
+    t.add_argument("--json", action="store_true")
+
+    b = sub.add_parser("bench", help="benchmarks (posture)")
+    b.add_argument("what", choices=["posture"], help="which benchmark")
+    b.add_argument("--batch", type=int, nargs="+", default=[1, 1_000, 100_000, 1_000_000])
+    b.add_argument("--full-batch", type=int, nargs="*", default=[1, 1_000])
+    b.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    b.add_argument("--repeat", type=int, default=5)
+    b.add_argument("--slsqp", type=int, default=100, help="targets for the SciPy SLSQP peer (0: skip)")
+    b.add_argument("--naive-batch", type=int, default=100_000, help="batch for the naive jit(vmap) peer (0: skip)")
+    b.add_argument("--quick", action="store_true", help="small batches, for CI")
+    b.add_argument("--output", choices=["text", "json"], default="text")
+    return p
+
+
+# ----------------------------------------------------------------------------- solve
+
+
+def _read_targets(path: pathlib.Path) -> np.ndarray:
+    if not path.exists():
+        raise CLIError(f"{path}: no such file")
+    with path.open(newline="") as f:
+        rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
+    if not rows:
+        raise CLIError(f"{path}: empty file")
+    first = 1
+    if [c.strip().lower() for c in rows[0]] == ["x", "y", "z"]:
+        rows, first = rows[1:], 2
+    elif any(not _is_number(c) for c in rows[0]):
+        raise CLIError(f"{path}: header must be x,y,z (got {','.join(rows[0])})")
+    if not rows:
+        raise CLIError(f"{path}: no targets after the header")
+    out = np.empty((len(rows), 3))
+    for i, r in enumerate(rows):
+        if len(r) != 3:
+            raise CLIError(f"{path}: line {i + first}: expected 3 columns x,y,z, got {len(r)}")
+        for j, c in enumerate(r):
+            if not _is_number(c):
+                raise CLIError(f"{path}: line {i + first}: not a number: {c.strip()!r}")
+            out[i, j] = float(c)
+    return out
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def _solve(args) -> int:
+    import jax
+
+    if args.float64:
+        jax.config.update("jax_enable_x64", True)
+    import reach_jax as rj
+
+    rj.robot.check_hand(args.hand)
+    robot = rj.drc_hubo()
+    targets = np.array([args.target]) if args.target is not None else _read_targets(args.targets)
+    if args.table is not None:
+        if not args.table.exists():
+            raise CLIError(f"{args.table}: no such file")
+        table = rj.load_table(args.table)
+    else:
+        table = rj.reach_table(robot, args.hand)
+    dtype = np.float64 if args.float64 else np.float32
+    kw = dict(
+        robot=robot,
+        hand=args.hand,
+        table=table,
+        orientation=np.deg2rad(args.orientation),
+        theta0=np.array([args.theta0[0], math.radians(args.theta0[1]), math.radians(args.theta0[2])]),
+        weights=np.array(args.weights),
+    )
+    n = targets.shape[0]
+    parts = []
+    from reach_jax._progress import progress_bar
+
+    t0 = time.perf_counter()
+    with progress_bar(total=n, description="solving", enabled=n > CHUNK) as bar:
+        for s in range(0, n, CHUNK):
+            chunk = targets[s : s + CHUNK].astype(dtype)
+            if chunk.shape[0] < CHUNK and n > CHUNK:  # keep one compiled shape: pad the last chunk
+                pad = np.repeat(chunk[-1:], CHUNK - chunk.shape[0], 0)
+                sol = rj.select_postures(np.concatenate([chunk, pad]), args.mm, **kw)
+                sol = jax.tree_util.tree_map(lambda x, k=chunk.shape[0]: x[:k], sol)
+            else:
+                sol = rj.select_postures(chunk, args.mm, **kw)
+            parts.append(jax.tree_util.tree_map(np.asarray, sol))
+            bar.advance(chunk.shape[0])
+    sol = jax.tree_util.tree_map(lambda *x: np.concatenate(x), *parts)
+    elapsed = time.perf_counter() - t0
+    records = [_record(targets[i], sol, i, args) for i in range(n)]
+    if args.out is not None:
+        _write_csv(args.out, records)
+    if args.json:
+        print(json.dumps(records[0] if n == 1 and args.targets is None else records, indent=2))
+    elif n == 1 and args.out is None:
+        print(_pretty(records[0], robot))
+    else:
+        counts = rj.Status.counts(sol.status)
+        print(f"{n} targets in {elapsed:.2f} s: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+        if args.out is not None:
+            print(f"wrote {args.out}")
+    return 0
+
+
+def _record(target, sol, i, args) -> dict:
+    import reach_jax as rj
+
+    def f(x):
+        return [None if not np.isfinite(v) else float(v) for v in np.atleast_1d(x)]
+
+    return {
+        "target_m": [float(v) for v in target],
+        "hand": args.hand,
+        "mm_des": args.mm,
+        "status": rj.Status(int(sol.status[i])).name,
+        "ok": bool(rj.Status.is_ok(sol.status[i])),
+        "theta": f(sol.theta[i]),
+        "l0_m": f(sol.l0[i])[0],
+        "q_arm_rad": f(sol.q_arm[i]),
+        "mm": f(sol.mm[i])[0],
+        "hand_error_m": f(sol.hand_error[i])[0],
+        "iterations": int(sol.iterations[i]),
+    }
+
+
+def _write_csv(path: pathlib.Path, records: list[dict]) -> None:
+    cols = ["x", "y", "z", "status", "theta1_m", "theta2_rad", "theta3_rad", "l0_m", "mm", "hand_error_m"]
+    cols += [f"q{i + 1}_rad" for i in range(7)]
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for r in records:
+            w.writerow(
+                r["target_m"] + [r["status"]] + r["theta"] + [r["l0_m"], r["mm"], r["hand_error_m"]] + r["q_arm_rad"]
+            )
+
+
+def _pretty(r: dict, robot) -> str:
+    th = r["theta"]
+    deg = [None if v is None else math.degrees(v) for v in th[1:]]
+    lines = [
+        f"target          {r['target_m'][0]:+.3f} {r['target_m'][1]:+.3f} {r['target_m'][2]:+.3f} m   "
+        f"({r['hand']} hand, desired manipulability {r['mm_des']:.4f})",
+        f"status          {r['status']}",
+    ]
+    if th[0] is not None:
+        lines += [
+            f"pelvis height   θ1 = {th[0]:+.3f} m  (hip {float(robot.theta01) + th[0]:.3f} m above the floor)",
+            f"pelvis pitch    θ2 = {deg[0]:+.1f}°",
+            f"pelvis yaw      θ3 = {deg[1]:+.1f}°",
+            f"shoulder–hand   l0 = {r['l0_m']:.3f} m",
+            "arm joints      " + " ".join(f"{math.degrees(q):+.1f}°" for q in r["q_arm_rad"]),
+            f"manipulability  {r['mm']:.4f}   hand position error {r['hand_error_m'] * 1e3:.3f} mm",
+        ]
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- table, bench
+
+
+def _table(args) -> int:
+    import reach_jax as rj
+
+    robot = rj.drc_hubo()
+    t0 = time.perf_counter()
+    table = rj.build_table(robot, args.hand) if args.rebuild else rj.reach_table(robot, args.hand)
+    el = time.perf_counter() - t0
+    if args.out is not None:
+        rj.save_table(table, args.out)
+    info = {
+        "hand": args.hand,
+        "distances_m": [float(table.distances[0]), float(table.distances[-1]), int(table.distances.size)],
+        "angles_deg": [float(np.rad2deg(table.angles[0])), float(np.rad2deg(table.angles[-1])), int(table.angles.size)],
+        "cells": int(table.mm.size),
+        "reachable_fraction": float(np.mean(np.asarray(table.mm) > 0)),
+        "mm_max": table.mm_max,
+        "seconds": el,
+        "cache_dir": str(rj.table.cache_dir()),
+    }
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print(
+            f"reach table ({args.hand} hand): {info['cells']} cells, distances {info['distances_m'][0]:.2f}–"
+            f"{info['distances_m'][1]:.2f} m, orientations ±{info['angles_deg'][1]:.0f}° on x, y, z; "
+            f"{info['reachable_fraction']:.0%} reachable, max manipulability {info['mm_max']:.4f}; {el:.1f} s"
+        )
+    return 0
+
+
+def _bench(args) -> int:
+    import jax
+
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    from reach_jax.bench import bench_posture
+
+    if args.quick:
+        args.batch, args.full_batch, args.slsqp, args.naive_batch, args.repeat = [1, 1000], [1], 10, 1000, 2
+    log = print if args.output == "text" else (lambda *a: print(*a, file=sys.stderr))
+    res = bench_posture(
+        batches=tuple(args.batch),
+        full_batches=tuple(args.full_batch),
+        dtype=args.dtype,
+        repeat=args.repeat,
+        slsqp_n=args.slsqp,
+        naive_batch=args.naive_batch,
+        log=log,
+    )
+    if args.output == "json":
+        print(json.dumps(res, indent=2))
+    else:
+        print("  " + ", ".join(f"{k} {v}" for k, v in res["env"].items()))
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return {"solve": _solve, "table": _table, "bench": _bench}[args.cmd](args)
+    except (ReachJaxError, ShapeError) as e:
+        print(f"reach-jax: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""The reach-jax command: results, files, and one-line errors with exit status 2."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+import reach_jax as rj
+from reach_jax.cli import main
+
+
+@pytest.fixture(scope="module")
+def table_file(tmp_path_factory, small_table):
+    path = tmp_path_factory.mktemp("tables") / "right.npz"
+    rj.save_table(small_table, path)
+    return path
+
+
+def _run(capsys, *argv):
+    rc = main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_solve_one_target_json(capsys, table_file, robot):
+    rc, out, err = _run(
+        capsys, "solve", "--target", "-0.40", "-0.25", "0.10", "--mm", "0.04", "--table", str(table_file), "--json"
+    )
+    assert rc == 0, err
+    rec = json.loads(out)
+    assert rec["status"] in ("CONVERGED", "BOUND_LIMITED")
+    assert rec["mm"] >= 0.04 * 0.98
+    # The reported posture really puts the shoulder at l0 from the target (eq. 2.7.2).
+    P = np.asarray(rj.shoulder_position(np.asarray(rec["theta"]), robot.astype(np.float32), "right"))
+    assert abs(np.linalg.norm(np.array(rec["target_m"]) - P) - rec["l0_m"]) < 1e-4
+
+
+def test_solve_pretty(capsys, table_file):
+    rc, out, _ = _run(capsys, "solve", "--target", "-0.40", "-0.25", "0.10", "--table", str(table_file))
+    assert rc == 0
+    assert "status" in out and "pelvis height" in out and "manipulability" in out
+
+
+def test_solve_batch_csv(capsys, tmp_path, table_file):
+    src = tmp_path / "points.csv"
+    pts = [(-0.4, -0.25, 0.1), (0.3, -0.3, 0.5), (5.0, 5.0, 5.0)]
+    src.write_text("x,y,z\n" + "\n".join(",".join(map(str, p)) for p in pts) + "\n")
+    dst = tmp_path / "postures.csv"
+    rc, out, err = _run(
+        capsys, "solve", "--targets", str(src), "--mm", "0.04", "--table", str(table_file), "--out", str(dst)
+    )
+    assert rc == 0, err
+    rows = list(csv.DictReader(dst.open()))
+    assert len(rows) == 3
+    assert [float(rows[i]["x"]) for i in range(3)] == [p[0] for p in pts]
+    assert rows[2]["status"] == "UNREACHABLE"
+    assert math.isfinite(float(rows[0]["theta1_m"]))
+    assert "3 targets" in out
+
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        ("x,y\n1,2\n", "header must be x,y,z"),
+        ("x,y,z\n1,2\n", "expected 3 columns"),
+        ("1,2,3\n4,5,six\n", "line 2: not a number: 'six'"),
+        ("x,y,z\n", "no targets"),
+        ("", "empty file"),
+    ],
+)
+def test_solve_bad_csv(capsys, tmp_path, table_file, content, needle):
+    src = tmp_path / "bad.csv"
+    src.write_text(content)
+    rc, out, err = _run(capsys, "solve", "--targets", str(src), "--table", str(table_file))
+    assert rc == 2
+    assert err.startswith("reach-jax: error:") and needle in err
+    assert err.count("\n") == 1 and out == ""
+
+
+def test_solve_missing_file(capsys, table_file):
+    rc, _, err = _run(capsys, "solve", "--targets", "does/not/exist.csv", "--table", str(table_file))
+    assert rc == 2 and "no such file" in err and err.count("\n") == 1
+
+
+def test_solve_unknown_hand(capsys, table_file):
+    rc, _, err = _run(capsys, "solve", "--target", "0", "0", "0", "--hand", "middle", "--table", str(table_file))
+    assert rc == 2 and "unknown hand 'middle'" in err
+
+
+def test_solve_table_for_other_hand(capsys, table_file):
+    rc, _, err = _run(capsys, "solve", "--target", "0.3", "0.3", "0.5", "--hand", "left", "--table", str(table_file))
+    assert rc == 2 and "right hand" in err
+
+
+def test_solve_orientation_outside_table(capsys, table_file):
+    rc, _, err = _run(
+        capsys, "solve", "--target", "0.3", "-0.3", "0.5", "--orientation", "0", "80", "0", "--table", str(table_file)
+    )
+    assert rc == 2 and "orientation" in err
+
+
+def test_solve_bad_mm(capsys, table_file):
+    rc, _, err = _run(capsys, "solve", "--target", "0.3", "-0.3", "0.5", "--mm", "-1", "--table", str(table_file))
+    assert rc == 2 and "mm_des" in err
+
+
+def test_bench_posture_quick(small_table):
+    """Every figure is produced and finite, and reach_jax agrees with the SLSQP peer it was timed against."""
+    from reach_jax.bench import bench_posture
+
+    res = bench_posture(
+        batches=(1, 256),
+        full_batches=(4,),
+        repeat=1,
+        slsqp_n=10,
+        naive_batch=64,
+        table=small_table,
+        log=lambda *a: None,
+    )
+    names = {r["name"] for r in res["rows"]}
+    assert {"solve_pelvis", "naive jit(vmap) LM", "scipy SLSQP loop", "select_postures (full)"} <= names
+    for r in res["rows"]:
+        assert np.isfinite(r["per_s"]) and r["per_s"] > 0 and r["median_s"] > 0
+        if r["compile_s"] is not None:
+            assert np.isfinite(r["compile_s"])
+    assert res["agreement"]["lanes"] >= 8
+    assert res["agreement"]["max_abs_dtheta"] < 1e-3  # float32 solve vs float64 SLSQP
+    assert all(np.isfinite(v) and v > 0 for v in res["ratios"].values())
