@@ -12,13 +12,16 @@ multiply by the reciprocal), and avoid XLA's ``sin``/``cos`` (about 20 cycles
 an element) in favour of :func:`sincos` below. Forcing intermediates into
 memory (reductions, barriers) was measured and was slower.
 
-Matrices are nested Python lists of scalars (``M[i][j]``) or arrays with the
-matrix in the last two axes; both work.
+Matrices are nested Python lists of scalars (``M[i][j]``), where each scalar
+may itself be a batch array (that is how the batched code uses them), or a
+single (n, n) array. A stacked (B, n, n) array is *not* a batch of matrices
+here: use ``jax.vmap`` or nested lists.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 
 def ldl(a, floor: float = 0.0):
@@ -32,6 +35,8 @@ def ldl(a, floor: float = 0.0):
     Returns:
         ``(L, d)``: unit lower-triangular L as nested lists and the pivots d.
     """
+    if getattr(a, "ndim", 2) != 2:
+        raise ValueError(f"ldl: expected one (n, n) matrix or nested lists, got an array of shape {a.shape}")
     n = len(a)
     L = [[None] * n for _ in range(n)]
     d = [None] * n
@@ -115,15 +120,20 @@ def sincos(x):
 
     XLA's CPU ``sin``/``cos`` cost about 20 cycles an element; this form is
     plain multiply-adds that vectorise, about 8× faster in the LM loop
-    (``reach-jax bench posture``), with error below 2 ulp-ish of the dtype
-    (tested against ``jnp.sin``/``jnp.cos``). Differentiable (its derivative is
-    the polynomial's, equally accurate).
+    (``reach-jax bench posture``). Error (tested against NumPy): ≤ 1e-6 in
+    float32 and ≤ 1e-14 in float64 for |x| ≤ 100 (Cody–Waite reduction with
+    2π split in two parts). Differentiable; its derivative is the
+    polynomial's, equally accurate.
     """
     import math
 
-    wide = jnp.finfo(x.dtype).bits > 32 if hasattr(x, "dtype") else False
+    x = jnp.asarray(x)
+    wide = jnp.finfo(x.dtype).bits > 32
     two_pi = 2.0 * math.pi
-    r = x - two_pi * jnp.round(x * (1.0 / two_pi))  # [-π, π]
+    hi_part = float(np.float32(two_pi))  # exactly representable in float32 ...
+    lo_part = two_pi - hi_part  # ... and the rest
+    n = jnp.round(x * (1.0 / two_pi))
+    r = (x - n * hi_part) - n * lo_part  # in [-π, π]
     # Fold into [-π/2, π/2]: sin(π − r) = sin r, cos(π − r) = −cos r.
     hi = r > 0.5 * math.pi
     lo = r < -0.5 * math.pi

@@ -11,7 +11,8 @@ from reach_jax.robot import ArmChain
 
 
 def _floor(dtype) -> float:
-    return 1e-30 if jnp.finfo(dtype).bits == 32 else 1e-200
+    """Pivot floor whose inverse square is still finite (the VJP of 1/d is −1/d²)."""
+    return 1e-18 if jnp.finfo(dtype).bits == 32 else 1e-150
 
 
 def manipulability_from_jacobian(J: jax.Array) -> jax.Array:
@@ -23,8 +24,11 @@ def manipulability_from_jacobian(J: jax.Array) -> jax.Array:
     """
     rows = [J[i] for i in range(J.shape[0])]
     floor = _floor(J.dtype)
-    det = linalg.spd_det(linalg.gram(rows), floor=floor)
-    ok = det > floor**0.5
+    _, d = linalg.ldl(linalg.gram(rows), floor=floor)
+    det = d[0]
+    for v in d[1:]:
+        det = det * v
+    ok = (det > floor) & jnp.all(jnp.stack(d) > floor)  # a floored pivot means rank-deficient: MM = 0
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, det, 1.0)), 0.0)
 
 

@@ -37,7 +37,8 @@ class PostureSolution:
             (..., 2) for two hands.
         l0: (...,) shoulder-to-target distance used (m); (..., 2) for two hands.
         status: (...,) int32 :class:`Status` codes.
-        iterations: (...,) LM iterations until the convergence test held.
+        iterations: (...,) LM iterations until the convergence test held, or −1
+            unless ``SolverOptions(track_iterations=True)``.
         kkt: (...,) final scaled KKT error (dimensionless).
         q_arm: (..., 7) arm joint angles (rad), (..., 2, 7) for two hands
             [right, left]; None from :func:`solve_pelvis`.

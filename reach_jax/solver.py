@@ -30,7 +30,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from reach_jax import linalg
-from reach_jax.posture import constraint_terms
+from reach_jax.posture import constraint_terms, shoulder_terms
 from reach_jax.status import Status
 
 
@@ -49,6 +49,13 @@ class SolverOptions:
         reach_tol: final shoulder-distance error (m) above which a lane that
             did not converge is reported ``UNREACHABLE`` rather than ``MAX_ITER``.
         unroll: unroll factor of the iteration loop (a speed knob).
+        track_iterations: record the iteration at which the convergence test
+            first held (else ``iterations`` is −1). Off by default: evaluating
+            the test inside the loop made the batched solve ~3× slower on CPU.
+        starts: 1 runs LM from Θ0 only (the paper); 2 also from Θ0 with θ1
+            moved onto the constraint (:func:`_height_start`) and keeps the
+            better result. The problem is non-convex: on feasible random
+            targets the single start ended on a wrong branch for ~5 % of lanes.
     """
 
     max_iter: int = 12
@@ -58,7 +65,8 @@ class SolverOptions:
     tol: float | None = None
     reach_tol: float = 1e-3
     unroll: int = 1
-    track_iterations: bool = True
+    track_iterations: bool = False
+    starts: int = 2
 
     def tolerance(self, dtype) -> float:
         if self.tol is not None:
@@ -203,35 +211,77 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
         new_lam = [lam[j] + shrink * dq[3 + j] for j in range(m)]
         return new_th, new_lam, new_act, it
 
-    th = [jnp.clip(theta0[i], lo[i], hi[i]) for i in range(3)]
-    zero = jnp.zeros_like(th[0])
-    act = [jnp.zeros_like(zero, jnp.int8)] * 3
-    lam = [zero] * m
-    it0 = jnp.full_like(zero, options.max_iter, jnp.int32)
-    th, lam, act, it = lax.fori_loop(0, options.max_iter, body, (th, lam, act, it0), unroll=options.unroll)
+    def run(th):
+        zero = jnp.zeros_like(th[0])
+        act = [jnp.zeros_like(zero, jnp.int8)] * 3
+        lam = [zero] * m
+        it0 = jnp.full_like(zero, options.max_iter, jnp.int32)
+        th, lam, act, it = lax.fori_loop(0, options.max_iter, body, (th, lam, act, it0), unroll=options.unroll)
+        stat, hess, gs, dgs = prob.lagrangian_terms(th, lam)
+        err = error(act, stat, gs)
+        kkt_ok = err <= tol
+        second_ok = _second_order_ok(hess, dgs, act)
+        dist_err = jnp.zeros_like(gs[0])
+        for j in range(m):
+            dist_err = jnp.maximum(dist_err, jnp.abs(jnp.sqrt(jnp.maximum(gs[j] + l0[j] * l0[j], 0.0)) - l0[j]))
+        any_active = (act[0] != 0) | (act[1] != 0) | (act[2] != 0)
+        status = jnp.where(
+            kkt_ok & second_ok,
+            jnp.where(any_active, Status.BOUND_LIMITED, Status.CONVERGED),
+            jnp.where(
+                dist_err > options.reach_tol,
+                Status.UNREACHABLE,
+                jnp.where(kkt_ok, Status.NOT_MINIMUM, Status.MAX_ITER),
+            ),
+        ).astype(jnp.int32)
+        f = sum(weights[i] * (th[i] - theta0[i]) ** 2 for i in range(3))
+        if not options.track_iterations:
+            it = jnp.full_like(it, -1)
+        return dict(
+            theta=jnp.stack(th, axis=-1),
+            lam=jnp.stack(lam, axis=-1),
+            active=jnp.stack(act, axis=-1),
+            status=status,
+            iterations=it,
+            kkt=err,
+            objective=f,
+        )
 
-    stat, hess, gs, dgs = prob.lagrangian_terms(th, lam)
-    err = error(act, stat, gs)
-    kkt_ok = err <= tol
-    second_ok = _second_order_ok(hess, dgs, act)
-    dist_err = jnp.zeros_like(gs[0])
-    for j in range(m):
-        dist_err = jnp.maximum(dist_err, jnp.abs(jnp.sqrt(jnp.maximum(gs[j] + l0[j] * l0[j], 0.0)) - l0[j]))
-    any_active = (act[0] != 0) | (act[1] != 0) | (act[2] != 0)
-    status = jnp.where(
-        kkt_ok & second_ok,
-        jnp.where(any_active, Status.BOUND_LIMITED, Status.CONVERGED),
-        jnp.where(
-            dist_err > options.reach_tol,
-            Status.UNREACHABLE,
-            jnp.where(kkt_ok, Status.NOT_MINIMUM, Status.MAX_ITER),
-        ),
-    ).astype(jnp.int32)
-    return dict(
-        theta=jnp.stack(th, axis=-1),
-        lam=jnp.stack(lam, axis=-1),
-        active=jnp.stack(act, axis=-1),
-        status=status,
-        iterations=it,
-        kkt=err,
-    )
+    start = [jnp.clip(theta0[i], lo[i], hi[i]) for i in range(3)]
+    out = run(start)
+    if options.starts > 1:
+        alt = run(_height_start(prob, start))
+        ok1 = Status.is_ok_jax(out["status"])
+        ok2 = Status.is_ok_jax(alt["status"])
+        # Prefer a valid answer; between two valid (or two invalid) ones, the lower objective
+        # (resp. the smaller KKT error).
+        take = (ok2 & ~ok1) | (ok1 & ok2 & (alt["objective"] < out["objective"]))
+        take = take | (~ok1 & ~ok2 & (alt["kkt"] < out["kkt"]))
+        out = {k: jnp.where(take if v.ndim == take.ndim else take[..., None], alt[k], v) for k, v in out.items()}
+    return out
+
+
+def _height_start(prob: _Problem, th):
+    """Θ with θ2, θ3 of ``th`` and θ1 moved (within bounds) to satisfy the first constraint exactly.
+
+    With pitch and yaw fixed, ‖T − P‖ = l0 is a quadratic in θ1 (P_z is linear
+    in θ1, eq. 2.6.3): θ1 = T_z − (P_z − θ1) ± √(l0² − ρ²), ρ the horizontal
+    distance. A root inside the bounds, the nearer to ``th[0]`` if both are; when
+    ρ > l0 (no root), the θ1 that brings the shoulder level with the target.
+    A first-order step from a standing start cannot find such height moves when
+    ∂g/∂θ1 = 0 (target level with the shoulder), which is why this second
+    start exists.
+    """
+    P, _, _ = shoulder_terms(th, prob.d12[0], prob.lb, prob.theta01)
+    T, l0 = prob.T[0], prob.l0[0]
+    rho2 = (T[0] - P[0]) ** 2 + (T[1] - P[1]) ** 2
+    disc = l0 * l0 - rho2
+    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    level = th[0] + (T[2] - P[2])
+    lo1, hi1 = prob.lo[0], prob.hi[0]
+    a, b = level - root, level + root
+    fa, fb = (a >= lo1) & (a <= hi1), (b >= lo1) & (b <= hi1)
+    a_nearer = jnp.abs(a - th[0]) <= jnp.abs(b - th[0])
+    pick_a = (fa & ~fb) | (fa & fb & a_nearer) | (~fa & ~fb & a_nearer)
+    near = jnp.clip(jnp.where(pick_a, a, b), lo1, hi1)
+    return [jnp.where(disc >= 0, near, jnp.clip(level, lo1, hi1)), th[1], th[2]]
