@@ -5,12 +5,18 @@ LAPACK call that, on CPU, loops over lanes; these unrolled versions become
 plain elementwise arithmetic that XLA fuses with the surrounding code
 (``reach-jax bench posture`` prints the difference). Sizes are static.
 
-Two lessons from profiling the LM loop on CPU (XLA emits one fusion per
-output and recomputes shared producers inside each): keep the number of
-divisions small (each is a fusion root: we divide once per pivot and
-multiply by the reciprocal), and avoid XLA's ``sin``/``cos`` (about 20 cycles
-an element) in favour of :func:`sincos` below. Forcing intermediates into
-memory (reductions, barriers) was measured and was slower.
+Lessons from profiling the LM loop on CPU, where XLA emits one fusion per
+output and recomputes every shared producer inside each consumer fusion
+(the loop body had ~5,700 elementwise ops for ~400 of arithmetic):
+
+* XLA's ``sin``/``cos`` cost about 20 cycles an element: :func:`sincos`
+  below is plain multiply-adds, ~8× faster.
+* Division is the one cheap op XLA never duplicates into consumers, so
+  :func:`keep` (``x / one`` with a runtime ``one`` = 1, exact in IEEE
+  arithmetic) marks the values worth computing once: the sines and cosines
+  and the normal equations. ``lax.optimization_barrier`` is dropped by the
+  CPU compiler before fusion, and stack-and-reduce tricks cost more than they
+  saved. ``reach-jax bench posture`` measures the result.
 
 Matrices are nested Python lists of scalars (``M[i][j]``), where each scalar
 may itself be a batch array (that is how the batched code uses them), or a
@@ -106,6 +112,20 @@ _SIN32 = (1.0, -1 / 6, 1 / 120, -1 / 5040, 1 / 362880, -1 / 39916800)
 _COS32 = (1.0, -1 / 2, 1 / 24, -1 / 720, 1 / 40320, -1 / 3628800, 1 / 479001600)
 _SIN64 = tuple((-1) ** k / float(__import__("math").factorial(2 * k + 1)) for k in range(11))
 _COS64 = tuple((-1) ** k / float(__import__("math").factorial(2 * k)) for k in range(12))
+
+
+def keep(values, one):
+    """``[v / one for v in values]``: the same numbers, each computed once (see the module docstring).
+
+    ``one`` must be a runtime value equal to 1 (e.g. ``w / w`` for a
+    validated positive w), so the compiler cannot fold the division away.
+    """
+    if not KEEP:
+        return list(values)
+    return [v / one for v in values]
+
+
+KEEP = True  # module switch, read at trace time: lets the benchmark compare both forms
 
 
 def _horner(x2, coeffs):

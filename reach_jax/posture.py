@@ -20,16 +20,17 @@ import jax
 import jax.numpy as jnp
 
 from reach_jax.kinematics import shoulder_position
-from reach_jax.linalg import sincos
+from reach_jax.linalg import keep, sincos
 from reach_jax.robot import Hand, HumanoidModel
 
 
-def shoulder_terms(theta, d12, lb, theta01):
+def shoulder_terms(theta, d12, lb, theta01, one=None):
     """P(Θ) of eq. 2.6 with its first and second derivatives, closed form.
 
     Args:
         theta: list (θ1, θ2, θ3) of scalars.
         d12, lb, theta01: scalars (signed d12 for the hand in use).
+        one: optional runtime 1 for :func:`reach_jax.linalg.keep` (speed only).
 
     Returns:
         ``(P, dP, d2P)``: P as a list of 3; dP[i] = ∂P/∂θ_i (list of 3);
@@ -37,6 +38,8 @@ def shoulder_terms(theta, d12, lb, theta01):
     """
     _, t2, t3 = theta
     (s2, c2), (s3, c3) = sincos(t2), sincos(t3)
+    if one is not None:
+        s2, c2, s3, c3 = keep((s2, c2, s3, c3), one)
     zero = jnp.zeros_like(t2)
     P = [lb * s2 - d12 * c2 * s3, d12 * c3, theta[0] + theta01 + lb * c2 + d12 * s2 * s3]
     dP = [
@@ -52,13 +55,13 @@ def shoulder_terms(theta, d12, lb, theta01):
     return P, dP, d2P
 
 
-def constraint_terms(theta, target, l0, d12, lb, theta01):
+def constraint_terms(theta, target, l0, d12, lb, theta01, one=None):
     """g (2.7.2), ∇g (list of 3) and ∇²g (3×3 lists) in closed form.
 
     g = ‖r‖² − l0² with r = T − P, so ∇g_i = −2 r·∂_iP and
     ∇²g_ij = 2 ∂_iP·∂_jP − 2 r·∂_i∂_jP.
     """
-    P, dP, d2P = shoulder_terms(theta, d12, lb, theta01)
+    P, dP, d2P = shoulder_terms(theta, d12, lb, theta01, one)
     r = [target[k] - P[k] for k in range(3)]
 
     def dot(a, b):

@@ -22,8 +22,6 @@ from reach_jax.errors import InvalidParameterError, UnknownNameError
 Hand = Literal["right", "left"]
 HANDS: tuple[str, ...] = ("right", "left")
 
-_MIRROR = np.diag([1.0, -1.0, 1.0])
-
 
 def check_hand(hand: str) -> str:
     """Return ``hand`` if it names a hand, else raise :class:`UnknownNameError`."""
@@ -61,9 +59,8 @@ class ArmChain:
         limits: the left arm at angles q is the mirror image of the right arm
         at q.
         """
-        axes = -np.asarray(self.axes) @ _MIRROR
-        offsets = np.asarray(self.offsets) @ _MIRROR
-        return dataclasses.replace(self, axes=jnp.asarray(axes), offsets=jnp.asarray(offsets))
+        flip = jnp.asarray([1.0, -1.0, 1.0], dtype=jnp.result_type(self.axes))
+        return dataclasses.replace(self, axes=-self.axes * flip, offsets=self.offsets * flip)
 
     @property
     def reach(self) -> jax.Array:

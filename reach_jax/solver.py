@@ -46,8 +46,8 @@ class SolverOptions:
         max_step: largest |Δθ_i| of one step (m for θ1, rad for θ2, θ3).
         tol: convergence tolerance on the scaled KKT residual; None picks
             1e-5 for float32 and 1e-10 for float64.
-        reach_tol: final shoulder-distance error (m) above which a lane that
-            did not converge is reported ``UNREACHABLE`` rather than ``MAX_ITER``.
+        reach_tol: slack (m) of the infeasibility certificate
+            (:func:`certainly_unreachable`).
         unroll: unroll factor of the iteration loop (a speed knob).
         track_iterations: record the iteration at which the convergence test
             first held (else ``iterations`` is −1). Off by default: evaluating
@@ -55,7 +55,11 @@ class SolverOptions:
         starts: 1 runs LM from Θ0 only (the paper); 2 also from Θ0 with θ1
             moved onto the constraint (:func:`_height_start`) and keeps the
             better result. The problem is non-convex: on feasible random
-            targets the single start ended on a wrong branch for ~5 % of lanes.
+            targets the single start ended on a wrong branch, or cycled
+            against a bound (clip, release, clip), for ~5 % of lanes; with two
+            starts ~1.7 %. Either way the method is local: a converged lane is
+            a constrained *local* minimum (KKT and second-order conditions),
+            not always the global one.
     """
 
     max_iter: int = 12
@@ -87,9 +91,11 @@ class _Problem:
         self.th0, self.w = theta0, weights
         self.lb, self.theta01, self.lo, self.hi = lb, theta01, lo, hi
 
-    def lagrangian_terms(self, th, lam):
+    def lagrangian_terms(self, th, lam, one=None):
         """Stationarity (list 3), Lagrangian Hessian (3×3), constraint values and gradients."""
-        cons = [constraint_terms(th, self.T[j], self.l0[j], self.d12[j], self.lb, self.theta01) for j in range(self.m)]
+        cons = [
+            constraint_terms(th, self.T[j], self.l0[j], self.d12[j], self.lb, self.theta01, one) for j in range(self.m)
+        ]
         stat, hess = [], [[None] * 3 for _ in range(3)]
         for i in range(3):
             s = 2.0 * self.w[i] * (th[i] - self.th0[i])
@@ -119,8 +125,8 @@ class _Problem:
         return h, J
 
 
-def _lm_step(h, J, w_e, damping):
-    """ΔQ = (Jᵀ W_E J + W_N)⁻¹ Jᵀ W_E (−h), eq. 2.11, unrolled."""
+def _lm_step(h, J, w_e, damping, one):
+    """ΔQ = (Jᵀ W_E J + W_N)⁻¹ Jᵀ W_E (−h), eq. 2.11, unrolled (normal equations kept, see linalg.keep)."""
     n = len(h)
     wj = [[J[r][c] * w_e[r] for c in range(n)] for r in range(n)]
     A = [[None] * n for _ in range(n)]
@@ -131,7 +137,13 @@ def _lm_step(h, J, w_e, damping):
                 v = v + damping
             A[a][b] = A[b][a] = v
     rhs = [-sum(wj[r][a] * h[r] for r in range(n)) for a in range(n)]
-    return linalg.spd_solve(A, rhs)
+    flat = linalg.keep([A[a][b] for a in range(n) for b in range(a + 1)] + rhs, one)
+    k = 0
+    for a in range(n):
+        for b in range(a + 1):
+            A[a][b] = A[b][a] = flat[k]
+            k += 1
+    return linalg.keep(linalg.spd_solve(A, flat[k:]), one)
 
 
 def _second_order_ok(hess, dgs, act, rho=1e3):
@@ -192,15 +204,17 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
             err = jnp.maximum(err, jnp.abs(gs[j]) * g_scale[j])
         return err
 
+    one = weights[0] / weights[0]  # a runtime 1 for linalg.keep (weights are validated > 0)
+
     def body(k, state):
         th, lam, act, it = state
-        stat, hess, gs, dgs = prob.lagrangian_terms(th, lam)
+        stat, hess, gs, dgs = prob.lagrangian_terms(th, lam, one)
         act = release(act, stat)
         h, J = prob.rows(th, act, stat, hess, dgs)
         h = h + gs
         if options.track_iterations:
             it = jnp.where((it == options.max_iter) & (error(act, stat, gs) <= tol), k, it)
-        dq = _lm_step(h, J, w_e, options.damping)
+        dq = _lm_step(h, J, w_e, options.damping, one)
         big = jnp.maximum(jnp.maximum(jnp.abs(dq[0]), jnp.abs(dq[1])), jnp.abs(dq[2]))
         shrink = jnp.minimum(1.0, options.max_step / jnp.maximum(big, 1e-30))
         new_th, new_act = [], []
@@ -221,15 +235,12 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
         err = error(act, stat, gs)
         kkt_ok = err <= tol
         second_ok = _second_order_ok(hess, dgs, act)
-        dist_err = jnp.zeros_like(gs[0])
-        for j in range(m):
-            dist_err = jnp.maximum(dist_err, jnp.abs(jnp.sqrt(jnp.maximum(gs[j] + l0[j] * l0[j], 0.0)) - l0[j]))
         any_active = (act[0] != 0) | (act[1] != 0) | (act[2] != 0)
         status = jnp.where(
             kkt_ok & second_ok,
             jnp.where(any_active, Status.BOUND_LIMITED, Status.CONVERGED),
             jnp.where(
-                dist_err > options.reach_tol,
+                infeasible,
                 Status.UNREACHABLE,
                 jnp.where(kkt_ok, Status.NOT_MINIMUM, Status.MAX_ITER),
             ),
@@ -247,6 +258,9 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
             objective=f,
         )
 
+    infeasible = jnp.zeros((), bool)
+    for j in range(m):
+        infeasible = infeasible | certainly_unreachable(prob, j, options.reach_tol)
     start = [jnp.clip(theta0[i], lo[i], hi[i]) for i in range(3)]
     out = run(start)
     if options.starts > 1:
@@ -285,3 +299,24 @@ def _height_start(prob: _Problem, th):
     pick_a = (fa & ~fb) | (fa & fb & a_nearer) | (~fa & ~fb & a_nearer)
     near = jnp.clip(jnp.where(pick_a, a, b), lo1, hi1)
     return [jnp.where(disc >= 0, near, jnp.clip(level, lo1, hi1)), th[1], th[2]]
+
+
+def certainly_unreachable(prob: _Problem, j: int, slack: float):
+    """True where no Θ within bounds can put shoulder j at distance l0_j from its target.
+
+    The shoulder is P = C(θ1) + R_y(θ2) R_z(θ3) (0, d12, lb) with the pelvis
+    point C = (0, 0, θ1 + θ01) (eq. 2.4), so ‖T − P‖ lies within
+    ρ = √(d12² + lb²) of ‖T − C(θ1)‖ for any pitch and yaw. ‖T − C(θ1)‖ over
+    θ1 ∈ [θ1_min, θ1_max] spans [d_min, d_max]; if [l0 − ρ, l0 + ρ] misses that
+    range the target is unreachable whatever the solver does. This is a
+    certificate, not a guess: a lane that did not converge and fails it is
+    ``MAX_ITER`` (it may still be unreachable because of the pitch/yaw bounds).
+    """
+    T, l0 = prob.T[j], prob.l0[j]
+    rho = jnp.sqrt(prob.d12[j] ** 2 + prob.lb**2)
+    h2 = T[0] ** 2 + T[1] ** 2
+    z_lo, z_hi = prob.theta01 + prob.lo[0], prob.theta01 + prob.hi[0]
+    dz_min = T[2] - jnp.clip(T[2], z_lo, z_hi)
+    d_min = jnp.sqrt(h2 + dz_min**2)
+    d_max = jnp.sqrt(h2 + jnp.maximum((T[2] - z_lo) ** 2, (T[2] - z_hi) ** 2))
+    return (d_min > l0 + rho + slack) | (d_max < l0 - rho - slack)

@@ -15,7 +15,7 @@ class Status(enum.IntEnum):
     """
 
     CONVERGED = 0
-    """KKT conditions (eq. 2.9) met, second-order check passed, no pelvis bound active."""
+    """KKT conditions (eq. 2.9) met, second-order check passed, no pelvis bound active: a (local) minimum."""
     BOUND_LIMITED = 1
     """Optimum lies on a pelvis bound (θ_min/θ_max); still a valid constrained minimum."""
     UNREACHABLE = 2
