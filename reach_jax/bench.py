@@ -167,6 +167,15 @@ def bench_posture(
         log(_fmt(rows[-1]))
         last = (n, out)
 
+    # The paper's single start from Θ0 with a shorter budget: faster, fewer lanes converge.
+    fast = SolverOptions(starts=1, max_iter=8)
+    n = big
+    c, ts, out = _time(_solve_pelvis_batch, (*args_for(n), r), repeat, hand="right", options=fast)
+    med = statistics.median(ts)
+    ok = float(np.mean(Status.is_ok(out.status)))
+    rows.append(Row("solve_pelvis 1 start/8 it", n, c, med, min(ts), max(ts), n / med, f"ok {ok:.1%}"))
+    log(_fmt(rows[-1]))
+
     if naive_batch:
         n = min(naive_batch, big)
         args = args_for(n)
@@ -209,16 +218,14 @@ def bench_posture(
             rows.append(Row("select_postures (full)", n, c, med, min(ts), max(ts), n / med, f"ok {ok:.1%}"))
             log(_fmt(rows[-1]))
 
-    by = {(row.name, row.batch): row for row in rows}
     ratios = {}
-    sp = [row for row in rows if row.name == "solve_pelvis"][-1]
+    mine = [[r for r in rows if r.name == nm][-1] for nm in ("solve_pelvis", "solve_pelvis 1 start/8 it")]
     for name in ("scipy SLSQP loop", "naive jit(vmap) LM"):
         peer = [row for row in rows if row.name == name]
-        if peer:
-            ratios[f"solve_pelvis@{sp.batch} / {name}"] = sp.per_s / peer[0].per_s
+        for m in mine if peer else []:
+            ratios[f"{m.name}@{m.batch} / {name}"] = m.per_s / peer[0].per_s
     for k, v in ratios.items():
         log(f"  ratio {k}: {v:,.0f}x")
-    del by
     return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(r) for r in rows], "ratios": ratios,
             "agreement": agreement}  # fmt: skip
 
@@ -226,6 +233,6 @@ def bench_posture(
 def _fmt(row: Row) -> str:
     comp = f"compile {row.compile_s:6.2f} s" if row.compile_s is not None else "compile      -  "
     return (
-        f"  {row.name:<24} batch {row.batch:>9,}  {comp}  run {row.median_s * 1e3:10.3f} ms "
+        f"  {row.name:<26} batch {row.batch:>9,}  {comp}  run {row.median_s * 1e3:10.3f} ms "
         f"[{row.min_s * 1e3:.3f}–{row.max_s * 1e3:.3f}]  {row.per_s:14,.0f} /s  {row.note}"
     )
