@@ -77,9 +77,8 @@ def _naive_solver(max_iter: int, damping: float):
 def _slsqp(targets, l0, robot: HumanoidModel):
     from scipy.optimize import minimize
 
-    r = robot.astype(jnp.float64)
-    d12, lb, t01 = float(r.d12_signed("right")), float(r.lb), float(r.theta01)
-    bounds = list(zip(np.asarray(r.theta_min), np.asarray(r.theta_max)))
+    d12, lb, t01 = -float(robot.d12), float(robot.lb), float(robot.theta01)
+    bounds = list(zip(np.asarray(robot.theta_min, np.float64), np.asarray(robot.theta_max, np.float64)))
 
     def P(t):
         s2, c2, s3, c3 = np.sin(t[1]), np.cos(t[1]), np.sin(t[2]), np.cos(t[2])
@@ -146,7 +145,7 @@ def bench_posture(
     r = robot.astype(dt)
     opts = SolverOptions()
     rows: list[Row] = []
-    big = max(batches)
+    big = max((*batches, *full_batches))
     T_all, l0_all = reachable_targets(robot, big, seed=1)
 
     def args_for(n):
@@ -169,7 +168,7 @@ def bench_posture(
 
     # The paper's single start from Θ0 with a shorter budget: faster, fewer lanes converge.
     fast = SolverOptions(starts=1, max_iter=8)
-    n = big
+    n = max(batches)
     c, ts, out = _time(_solve_pelvis_batch, (*args_for(n), r), repeat, hand="right", options=fast)
     med = statistics.median(ts)
     ok = float(np.mean(Status.is_ok(out.status)))
@@ -197,9 +196,22 @@ def bench_posture(
         log(_fmt(rows[-1]))
         out = last[1]
         ok = Status.is_ok(out.status[:n])
-        dev = np.abs(np.asarray(out.theta[:n], np.float64) - ref)[ok]
-        agreement = {"lanes": int(ok.sum()), "max_abs_dtheta": float(dev.max()) if dev.size else None}
-        log(f"  agreement with SLSQP on {int(ok.sum())}/{n} ok lanes: max |Δθ| = {agreement['max_abs_dtheta']:.2e}")
+        mine = np.asarray(out.theta[:n], np.float64)
+        dev = np.max(np.abs(mine - ref), axis=1)
+        same = ok & (dev < 1e-3)  # both found the same local minimum
+        f_mine, f_ref = np.sum(mine**2, axis=1), np.sum(ref**2, axis=1)
+        agreement = {
+            "lanes": int(ok.sum()),
+            "same_minimum": int(same.sum()),
+            "max_abs_dtheta": float(dev[same].max()) if same.any() else None,
+            "other_minimum_reach_jax_lower": int((ok & ~same & (f_mine < f_ref)).sum()),
+            "other_minimum_slsqp_lower": int((ok & ~same & (f_mine >= f_ref)).sum()),
+        }
+        log(
+            f"  agreement with SLSQP: {agreement['same_minimum']}/{n} lanes at the same minimum, max |Δθ| "
+            f"{agreement['max_abs_dtheta']:.2e}; different local minima: reach_jax lower on "
+            f"{agreement['other_minimum_reach_jax_lower']}, SLSQP lower on {agreement['other_minimum_slsqp_lower']}"
+        )
 
     if full_batches:
         from reach_jax.arm import ArmIKOptions

@@ -125,6 +125,7 @@ def test_bench_posture_quick(small_table):
         assert np.isfinite(r["per_s"]) and r["per_s"] > 0 and r["median_s"] > 0
         if r["compile_s"] is not None:
             assert np.isfinite(r["compile_s"])
-    assert res["agreement"]["lanes"] >= 8
-    assert res["agreement"]["max_abs_dtheta"] < 1e-3  # float32 solve vs float64 SLSQP
+    agree = res["agreement"]
+    assert agree["same_minimum"] >= 7
+    assert agree["max_abs_dtheta"] < 1e-4  # float32 solve vs float64 SLSQP at the same minimum
     assert all(np.isfinite(v) and v > 0 for v in res["ratios"].values())
