@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from reach_jax.errors import ReachJaxError, ShapeError
+from reach_jax.errors import ReachJaxError
 
 CHUNK = 65_536
 
@@ -275,7 +275,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         return {"solve": _solve, "table": _table, "bench": _bench}[args.cmd](args)
-    except (ReachJaxError, ShapeError) as e:
+    except ReachJaxError as e:
         print(f"reach-jax: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

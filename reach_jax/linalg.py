@@ -3,7 +3,8 @@
 Under ``jax.vmap`` a ``jnp.linalg.solve`` of a 4×4 system becomes a batched
 LAPACK call that, on CPU, loops over lanes; these unrolled versions become
 plain elementwise arithmetic that XLA fuses with the surrounding code
-(``reach-jax bench posture`` prints the difference). Sizes are static.
+(``reach-jax bench posture`` times the solver against a naive jit(vmap) with
+``jnp.linalg.solve``). Sizes are static.
 
 Lessons from profiling the LM loop on CPU, where XLA emits one fusion per
 output and recomputes every shared producer inside each consumer fusion
@@ -16,7 +17,7 @@ output and recomputes every shared producer inside each consumer fusion
   arithmetic) marks the values worth computing once: the sines and cosines
   and the normal equations. ``lax.optimization_barrier`` is dropped by the
   CPU compiler before fusion, and stack-and-reduce tricks cost more than they
-  saved. ``reach-jax bench posture`` measures the result.
+  saved. The figures are in benchmarks/RESULTS.md.
 
 Matrices are nested Python lists of scalars (``M[i][j]``), where each scalar
 may itself be a batch array (that is how the batched code uses them), or a
@@ -120,12 +121,7 @@ def keep(values, one):
     ``one`` must be a runtime value equal to 1 (e.g. ``w / w`` for a
     validated positive w), so the compiler cannot fold the division away.
     """
-    if not KEEP:
-        return list(values)
     return [v / one for v in values]
-
-
-KEEP = True  # module switch, read at trace time: lets the benchmark compare both forms
 
 
 def _horner(x2, coeffs):
@@ -140,7 +136,7 @@ def sincos(x):
 
     XLA's CPU ``sin``/``cos`` cost about 20 cycles an element; this form is
     plain multiply-adds that vectorise, about 8× faster in the LM loop
-    (``reach-jax bench posture``). Error (tested against NumPy): ≤ 1e-6 in
+    (benchmarks/RESULTS.md). Error (tested against NumPy): ≤ 1e-6 in
     float32 and ≤ 1e-14 in float64 for |x| ≤ 100 (Cody–Waite reduction with
     2π split in two parts). Differentiable; its derivative is the
     polynomial's, equally accurate.
