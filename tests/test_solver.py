@@ -295,7 +295,7 @@ def test_reachable_never_reported_unreachable(reachable):
     "(the paper's single start from Θ0) the clipped Gauss-Newton "
     "iteration has a fixed point that is not a KKT point: θ1 = 0.03 (upper bound), h = (0.68, 0.20, 0.08, "
     "0.035); each iteration releases the bound (stat_1 > 0), the full step pushes θ1 above the bound and "
-    "the clip puts it back, with no merit/line-search test, so a reachable target ends UNREACHABLE even "
+    "the clip puts it back, with no merit/line-search test, so a reachable target never converges, even "
     "after 100 iterations (the default starts=2 hides this lane)",
     strict=True,
     raises=AssertionError,
