@@ -18,6 +18,7 @@ import dataclasses
 import platform
 import statistics
 import time
+from dataclasses import replace
 
 import jax
 import jax.numpy as jnp
@@ -26,7 +27,7 @@ import numpy as np
 from reach_jax.kinematics import shoulder_position
 from reach_jax.posture import kkt_residual
 from reach_jax.robot import HumanoidModel, drc_hubo
-from reach_jax.selection import _select_batch, _solve_pelvis_batch
+from reach_jax.selection import _select_batch, _solve_pelvis_batch, solve_pelvis
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
 
@@ -48,7 +49,8 @@ def _time(fn, args, repeat: int, **static):
     t0 = time.perf_counter()
     compiled = fn.lower(*args, **static).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(*args))
+    out = compiled(*args)
+    jax.block_until_ready(out)
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -56,6 +58,18 @@ def _time(fn, args, repeat: int, **static):
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
     return compile_s, times, out
+
+
+def _time_eager(fn, repeat: int):
+    """Run seconds per repeat (after one warm-up call) and the output of an eager ``fn()``."""
+    jax.block_until_ready(fn())
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        jax.block_until_ready(out)
+        times.append(time.perf_counter() - t0)
+    return times, out
 
 
 def _naive_solver(max_iter: int, damping: float):
@@ -158,8 +172,10 @@ def bench_posture(
 
     last = None
     for n in batches:
+        # The public entry point: first start for every lane, the fallback start for the failed ones.
         args = args_for(n)
-        c, ts, out = _time(_solve_pelvis_batch, (*args, r), repeat, hand="right", options=opts)
+        c, _, _ = _time(_solve_pelvis_batch, (*args, r), 0, hand="right", options=replace(opts, starts=1))
+        ts, out = _time_eager(lambda a=args: solve_pelvis(*a, robot=r, options=opts), repeat)
         med = statistics.median(ts)
         ok = float(np.mean(Status.is_ok(out.status)))
         rows.append(Row("solve_pelvis", n, c, med, min(ts), max(ts), n / med, f"ok {ok:.1%}"))

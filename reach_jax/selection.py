@@ -21,7 +21,7 @@ from reach_jax.arm import ArmIKOptions, best_of_seeds, reach_rotation, seed_conf
 from reach_jax.errors import ShapeError
 from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
 from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
-from reach_jax.solver import SolverOptions, lm_pelvis
+from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis
 from reach_jax.status import Status
 from reach_jax.table import ReachTable, lookup_l0, nearest_q, reach_table
 
@@ -130,7 +130,7 @@ def solve_pelvis_one(
         lam=jnp.where(finite, out["lam"][0], nan),
         l0=jnp.where(finite, l0, nan),
         status=jnp.where(finite, out["status"], Status.NONFINITE_INPUT).astype(jnp.int32),
-        iterations=out["iterations"],
+        iterations=jnp.where(finite, out["iterations"], -1),
         kkt=jnp.where(finite, out["kkt"], nan),
     )
 
@@ -331,7 +331,48 @@ def solve_pelvis(
     l0a = V.per_lane(l0, n, "l0")
     V.positive(l0a, "l0")
     to = functools.partial(V.to_jax, dtype=dtype)
-    return _solve_pelvis_batch(to(t), to(l0a), to(th0), to(w), robot, hand, options or SolverOptions())
+    args = [to(t), to(l0a), to(th0), to(w)]
+    options = options or SolverOptions()
+    sol = _solve_pelvis_batch(*args, robot, hand, dataclasses.replace(options, starts=1))
+    if options.starts > 1:
+        sol = _fallback_start(sol, args, robot, hand, options)
+    return sol
+
+
+def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOptions) -> PostureSolution:
+    """Re-run only the lanes the first start failed, from the other start, and merge (``combine_starts``).
+
+    The same rule as the in-lane fallback of ``solve_pelvis_one``, at the cost
+    of the failed lanes only. They run in chunks of one fixed size per batch
+    size N (min(N, 4096), the last chunk padded); that program is compiled with
+    the first call of each batch shape, so a second call never compiles.
+    """
+    status = np.asarray(sol.status)
+    redo = np.nonzero(~Status.is_ok(status) & (status != Status.UNREACHABLE) & (status != Status.NONFINITE_INPUT))[0]
+    chunk = min(status.shape[0], _FALLBACK_CHUNK)
+    other = dataclasses.replace(options, starts=1, start="height" if options.start == "theta0" else "theta0")
+    key = (chunk, str(args[0].dtype), robot.name, hand, other)
+    host = [np.asarray(a) for a in args]  # index on the host: no eager gather/slice programs to compile
+    if key not in _FALLBACK_COMPILED:  # compile it with the first call, so later calls never compile
+        _solve_pelvis_batch(*[jnp.asarray(a[np.zeros(chunk, int)]) for a in host], robot, hand, other)
+        _FALLBACK_COMPILED.add(key)
+    if redo.size == 0:
+        return sol
+    out = jax.tree_util.tree_map(np.array, sol)  # writable host copy
+    kkt = out.kkt
+    for s in range(0, redo.size, chunk):
+        ids = redo[s : s + chunk]
+        idx = np.concatenate([ids, np.full(chunk - ids.size, ids[0])])
+        alt = _solve_pelvis_batch(*[jnp.asarray(a[idx]) for a in host], robot, hand, other)
+        alt = jax.tree_util.tree_map(lambda x, k=ids.size: np.asarray(x)[:k], alt)
+        take = np.asarray(combine_starts(status[ids], kkt[ids], alt.status, alt.kkt))
+        for name in ("theta", "lam", "l0", "status", "iterations", "kkt"):
+            getattr(out, name)[ids[take]] = getattr(alt, name)[take]
+    return jax.tree_util.tree_map(jnp.asarray, out)
+
+
+_FALLBACK_CHUNK = 4096
+_FALLBACK_COMPILED: set = set()
 
 
 def select_postures(

@@ -52,14 +52,20 @@ class SolverOptions:
         track_iterations: record the iteration at which the convergence test
             first held (else ``iterations`` is −1). Off by default: evaluating
             the test inside the loop made the batched solve ~3× slower on CPU.
-        starts: 1 runs LM from Θ0 only (the paper); 2 also from Θ0 with θ1
-            moved onto the constraint (:func:`_height_start`) and keeps the
-            better result. The problem is non-convex: on feasible random
-            targets the single start ended on a wrong branch, or cycled
-            against a bound (clip, release, clip), for ~5 % of lanes; with two
-            starts ~1.7 %. Either way the method is local: a converged lane is
-            a constrained *local* minimum (KKT and second-order conditions),
-            not always the global one.
+        starts: 1 runs LM from one start only (the paper, from Θ0); 2 adds
+            the other start as a fallback for lanes whose first run gave no
+            valid answer and is not certified unreachable
+            (:func:`combine_starts`). The problem is non-convex: on feasible
+            random targets the single start ended on a wrong branch, or cycled
+            against a bound (clip, release, clip), for ~5 % of lanes; with the
+            fallback ~1.7 %. Either way the method is local: a converged lane
+            is a constrained *local* minimum (KKT and second-order
+            conditions), not always the global one. Under vmap the fallback
+            costs a full second run for every lane; the batched
+            :func:`reach_jax.solve_pelvis` instead re-runs only the failed
+            lanes, compacted (same results).
+        start: the first start: "theta0" (Θ0 clipped to the bounds) or
+            "height" (Θ0 with θ1 moved onto the constraint, :func:`_height_start`).
     """
 
     max_iter: int = 12
@@ -71,6 +77,7 @@ class SolverOptions:
     unroll: int = 1
     track_iterations: bool = False
     starts: int = 2
+    start: str = "theta0"
 
     def tolerance(self, dtype) -> float:
         if self.tol is not None:
@@ -261,18 +268,31 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
     infeasible = jnp.zeros((), bool)
     for j in range(m):
         infeasible = infeasible | certainly_unreachable(prob, j, options.reach_tol)
-    start = [jnp.clip(theta0[i], lo[i], hi[i]) for i in range(3)]
-    out = run(start)
+    if options.start not in ("theta0", "height"):
+        raise ValueError(f"SolverOptions.start must be 'theta0' or 'height', got {options.start!r}")
+    clipped = [jnp.clip(theta0[i], lo[i], hi[i]) for i in range(3)]
+    starts = [clipped, _height_start(prob, clipped)]
+    if options.start == "height":
+        starts.reverse()
+    out = run(starts[0])
     if options.starts > 1:
-        alt = run(_height_start(prob, start))
-        ok1 = Status.is_ok_jax(out["status"])
-        ok2 = Status.is_ok_jax(alt["status"])
-        # Prefer a valid answer; between two valid (or two invalid) ones, the lower objective
-        # (resp. the smaller KKT error).
-        take = (ok2 & ~ok1) | (ok1 & ok2 & (alt["objective"] < out["objective"]))
-        take = take | (~ok1 & ~ok2 & (alt["kkt"] < out["kkt"]))
+        alt = run(starts[1])
+        take = combine_starts(out["status"], out["kkt"], alt["status"], alt["kkt"])
         out = {k: jnp.where(take if v.ndim == take.ndim else take[..., None], alt[k], v) for k, v in out.items()}
     return out
+
+
+def combine_starts(status1, kkt1, status2, kkt2):
+    """Where the second start's result replaces the first's (elementwise; NumPy or JAX arrays).
+
+    Only lanes whose first result is not valid and not certified
+    ``UNREACHABLE`` (a certificate that does not depend on the start) are
+    candidates; they take the second result if it is valid, or if neither is
+    and its KKT error is smaller.
+    """
+    ok1 = (status1 == Status.CONVERGED) | (status1 == Status.BOUND_LIMITED)
+    ok2 = (status2 == Status.CONVERGED) | (status2 == Status.BOUND_LIMITED)
+    return ~ok1 & (status1 != Status.UNREACHABLE) & (ok2 | (kkt2 < kkt1))
 
 
 def _height_start(prob: _Problem, th):
