@@ -21,7 +21,7 @@ from reach_jax.arm import ArmIKOptions, best_of_seeds, reach_rotation, seed_conf
 from reach_jax.errors import ShapeError
 from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
 from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
-from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis
+from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis, needs_fallback
 from reach_jax.status import Status
 from reach_jax.table import ReachTable, lookup_l0, nearest_q, reach_table
 
@@ -348,7 +348,7 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
     the first call of each batch shape, so a second call never compiles.
     """
     status = np.asarray(sol.status)
-    redo = np.nonzero(~Status.is_ok(status) & (status != Status.UNREACHABLE) & (status != Status.NONFINITE_INPUT))[0]
+    redo = np.nonzero(needs_fallback(status) & (status != Status.NONFINITE_INPUT))[0]
     chunk = min(status.shape[0], _FALLBACK_CHUNK)
     other = dataclasses.replace(options, starts=1, start="height" if options.start == "theta0" else "theta0")
     key = (chunk, str(args[0].dtype), robot.name, hand, other)

@@ -282,17 +282,20 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
     return out
 
 
+def needs_fallback(status1):
+    """Lanes whose first result is not valid and not certified ``UNREACHABLE``
+    (a certificate that does not depend on the start): the candidates for the
+    second start. Elementwise; NumPy or JAX arrays."""
+    return ~Status.is_ok_jax(status1) & (status1 != Status.UNREACHABLE)
+
+
 def combine_starts(status1, kkt1, status2, kkt2):
     """Where the second start's result replaces the first's (elementwise; NumPy or JAX arrays).
 
-    Only lanes whose first result is not valid and not certified
-    ``UNREACHABLE`` (a certificate that does not depend on the start) are
-    candidates; they take the second result if it is valid, or if neither is
-    and its KKT error is smaller.
+    Candidates (:func:`needs_fallback`) take the second result if it is
+    valid, or if neither is and its KKT error is smaller.
     """
-    ok1 = (status1 == Status.CONVERGED) | (status1 == Status.BOUND_LIMITED)
-    ok2 = (status2 == Status.CONVERGED) | (status2 == Status.BOUND_LIMITED)
-    return ~ok1 & (status1 != Status.UNREACHABLE) & (ok2 | (kkt2 < kkt1))
+    return needs_fallback(status1) & (Status.is_ok_jax(status2) | (kkt2 < kkt1))
 
 
 def _height_start(prob: _Problem, th):
