@@ -1,0 +1,48 @@
+"""The measured ZMP from the two feet's force/torque sensors (paper eq. 3.3, corrected in ERRATA.md).
+
+    x_zmp = −τ_y / ΣF_z,   y_zmp = τ_x / ΣF_z,
+
+with τ the total moment about the world origin of the ground reaction on the
+robot: Σ_feet (τ_foot + OP_foot × f_foot). A MuJoCo force/torque sensor reads
+the wrench the parent (the robot above the sensor) applies to the foot, in the
+site frame, about the site; the reaction on the robot is its negative, rotated
+into the world frame.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+MIN_NORMAL_FORCE = 1.0
+"""Below this total normal force (N) the robot is treated as airborne and the ZMP is undefined."""
+
+
+def zmp_from_sensors(forces: jax.Array, torques: jax.Array, positions: jax.Array, rotations: jax.Array):
+    """ZMP (2,) in metres, world frame, and the total normal force ΣF_z (N) from F feet's sensors.
+
+    Args:
+        forces, torques: (F, 3) sensor readings (N, N·m) in each site's frame.
+        positions: (F, 3) site positions OP_foot (m), world frame.
+        rotations: (F, 3, 3) site orientations (site → world).
+
+    Never raises: while ΣF_z < :data:`MIN_NORMAL_FORCE` the returned ZMP is 0
+    (check the returned force).
+    """
+    f = -jnp.einsum("fij,fj->fi", rotations, forces)
+    t = -jnp.einsum("fij,fj->fi", rotations, torques)
+    moment = jnp.sum(t + jnp.cross(positions, f), axis=0)
+    fz = jnp.sum(f[:, 2])
+    ok = fz >= MIN_NORMAL_FORCE
+    safe = jnp.where(ok, fz, 1.0)
+    zmp = jnp.where(ok, jnp.stack([-moment[1], moment[0]]) / safe, 0.0)
+    return zmp, fz
+
+
+def zmp_of_data(sim, d) -> tuple[jax.Array, jax.Array]:
+    """Eq. 3.3 on an ``mjx.Data`` (or ``mujoco.MjData``) of a :class:`~reach_jax.balance.model.BalanceSim`."""
+    sd = jnp.asarray(d.sensordata).reshape(2, 2, 3)  # (foot r/l, force/torque, xyz)
+    sites = jnp.asarray(sim.ft_sites)
+    pos = jnp.asarray(d.site_xpos)[sites]
+    rot = jnp.asarray(d.site_xmat)[sites].reshape(2, 3, 3)
+    return zmp_from_sensors(sd[:, 0], sd[:, 1], pos, rot)
