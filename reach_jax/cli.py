@@ -26,7 +26,9 @@ class CLIError(ReachJaxError):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="reach-jax", description="Humanoid reaching-posture selection (Lee & Oh) in JAX.")
+    p = argparse.ArgumentParser(
+        prog="reach-jax", description="Humanoid reaching-posture selection and balance control (Lee & Oh) in JAX."
+    )
     sub = p.add_subparsers(dest="cmd", required=True)
 
     s = sub.add_parser("solve", help="select the posture for one target or a CSV of targets")
@@ -52,8 +54,10 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--rebuild", action="store_true", help="ignore the cache")
     t.add_argument("--json", action="store_true")
 
-    b = sub.add_parser("bench", help="benchmarks (posture)")
-    b.add_argument("what", choices=["posture"], help="which benchmark")
+    b = sub.add_parser("bench", help="benchmarks (posture, rollout)")
+    b.add_argument("what", choices=["posture", "rollout"], help="which benchmark")
+    b.add_argument("--rollout-batch", type=int, nargs="+", default=[1, 256, 4096], help="rollout batches")
+    b.add_argument("--duration", type=float, default=0.5, help="rollout horizon, s")
     b.add_argument("--batch", type=int, nargs="+", default=[1, 1_000, 100_000, 1_000_000])
     b.add_argument("--full-batch", type=int, nargs="*", default=[1, 1_000])
     b.add_argument("--dtype", choices=["float32", "float64"], default="float32")
@@ -62,6 +66,10 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--naive-batch", type=int, default=100_000, help="batch for the naive jit(vmap) peer (0: skip)")
     b.add_argument("--quick", action="store_true", help="small batches, for CI")
     b.add_argument("--output", choices=["text", "json"], default="text")
+
+    from reach_jax import _cli_balance
+
+    _cli_balance.add_parsers(sub)
     return p
 
 
@@ -252,9 +260,20 @@ def _bench(args) -> int:
         jax.config.update("jax_enable_x64", True)
     from reach_jax.bench import bench_posture
 
+    log = print if args.output == "text" else (lambda *a: print(*a, file=sys.stderr))
+    if args.what == "rollout":
+        from reach_jax.balance.bench import bench_rollout
+
+        if args.quick:
+            args.rollout_batch, args.duration, args.repeat = [1, 4], 0.1, 1
+        res = bench_rollout(tuple(args.rollout_batch), duration=args.duration, repeat=args.repeat, log=log)
+        if args.output == "json":
+            print(json.dumps(res, indent=2))
+        else:
+            print("  " + ", ".join(f"{k} {v}" for k, v in res["env"].items()))
+        return 0
     if args.quick:
         args.batch, args.full_batch, args.slsqp, args.naive_batch, args.repeat = [1, 1000], [1], 10, 1000, 2
-    log = print if args.output == "text" else (lambda *a: print(*a, file=sys.stderr))
     res = bench_posture(
         batches=tuple(args.batch),
         full_batches=tuple(args.full_batch),
@@ -274,7 +293,11 @@ def _bench(args) -> int:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"solve": _solve, "table": _table, "bench": _bench}[args.cmd](args)
+        from reach_jax import _cli_balance as cb
+
+        handlers = {"solve": _solve, "table": _table, "bench": _bench, "balance": cb.balance, "tune": cb.tune,
+                    "identify": cb.identify}  # fmt: skip
+        return handlers[args.cmd](args)
     except ReachJaxError as e:
         print(f"reach-jax: error: {e}", file=sys.stderr)
         return 2

@@ -51,31 +51,36 @@ class BalanceModelSpec:
         foot_mass: kg per foot (below the F/T sensors, so invisible to the measured ZMP).
         hand: hand point in the body frame at θ = 0, m (x forward, y left, z up from the pivot).
         body_inertia: principal inertia of the body about its COM, kg·m² (small: a point mass).
-        dt: physics time step, s. With 2 ms steps and a 4 ms contact time constant the
-            contacts' own dissipation shifts the identified ξ by about 1.4 %; at 4 ms / 8 ms
-            it was 5 % (measured with :func:`reach_jax.balance.sysid.identify`).
+        dt: physics time step, s. With 2 ms steps, a 4 ms contact time constant and 5 kg
+            feet the contacts' own dissipation shifts the identified ξ by about +1.8 %;
+            at 4 ms / 8 ms it was +5 % (measured with :func:`reach_jax.balance.sysid.identify`).
         sphere_radius: radius of the sole contact spheres, m; friction: sliding friction.
         contact_timeconst: MuJoCo contact time constant (solref), s, at least 2·dt. The
             soft contacts add a rotational compliance under the feet in series with K;
             stiff contacts keep it below ~1 % of the ankle compliance.
         iterations, ls_iterations: MuJoCo constraint-solver budget (Newton).
+        cone: friction cone. "pyramidal" (default): forward-mode tangents through
+            ``mjx.step`` are finite; with "elliptic" they were NaN from the first step
+            (the cone's norm at zero tangential force), although its ξ bias is smaller.
     """
 
-    m: float = 52.0
+    m: float = 48.0
     l: float = 1.0017
-    K: tuple[float, float] = (2000.07, 2000.07)
-    b: tuple[float, float] = (42.643, 42.643)
+    K: tuple[float, float] = (1846.21, 1846.21)
+    b: tuple[float, float] = (39.363, 39.363)
     foot_front: float = 0.14
     foot_back: float = 0.08
     foot_width: float = 0.14
     stance_width: float = 0.20
-    foot_mass: float = 3.0
+    foot_mass: float = 5.0
     hand: tuple[float, float, float] = (0.40, -0.25, 1.0)
     body_inertia: float = 0.01
     dt: float = 0.002
     sphere_radius: float = 0.005
     friction: float = 1.0
     contact_timeconst: float = 0.004
+    contact_dampratio: float = 1.0
+    cone: str = "pyramidal"
     iterations: int = 4
     ls_iterations: int = 8
     g: float = GRAVITY
@@ -110,12 +115,12 @@ class BalanceModelSpec:
 def drc_hubo_balance(**overrides) -> BalanceModelSpec:
     """A DRC-Hubo-like model whose compliance reproduces the paper's fit (a, ω_n, ξ) = (38.33, 5.342, 0.07649).
 
-    The body mass is the robot's 58.2 kg less two 3 kg feet and the 0.2 kg base; l, K and b come
+    The body mass is the robot's 58.2 kg less two 5 kg feet and the 0.2 kg base; l, K and b come
     from :func:`reach_jax.balance.plant.from_identified` (l ≈ 1.0017 m). Both
     planes get the same compliance (the paper identifies one); override ``K``
     and ``b`` to differ.
     """
-    m = overrides.pop("m", 52.0)
+    m = overrides.pop("m", 48.0)
     p = from_identified(m=m)
     base = dict(m=m, l=float(p.l), K=(float(p.K),) * 2, b=(float(p.b),) * 2)
     base.update(overrides)
@@ -154,8 +159,11 @@ def balance_mjcf(spec: BalanceModelSpec) -> str:
     return f"""<mujoco model="reach_jax_balance">
   <compiler angle="radian"/>
   <option timestep="{spec.dt}" gravity="0 0 {-spec.g}" iterations="{spec.iterations}"
-          ls_iterations="{spec.ls_iterations}" cone="elliptic" solver="Newton"/>
-  <default><geom friction="{spec.friction} 0.005 0.0001" condim="3" solref="{spec.contact_timeconst} 1"/></default>
+          ls_iterations="{spec.ls_iterations}" cone="{spec.cone}" solver="Newton"/>
+  <default>
+    <geom friction="{spec.friction} 0.005 0.0001" condim="3"
+          solref="{spec.contact_timeconst} {spec.contact_dampratio}"/>
+  </default>
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1"/>
     <geom name="floor" type="plane" size="3 3 0.1" rgba="0.8 0.8 0.8 1"/>

@@ -115,7 +115,7 @@ def pendulum(K, b, m, l, g=GRAVITY) -> PendulumParams:
     return PendulumParams(**{k: jnp.asarray(v, dtype=float) for k, v in out.items()})
 
 
-def from_identified(a=PAPER_FIT[0], wn=PAPER_FIT[1], xi=PAPER_FIT[2], m=52.0, g=GRAVITY) -> PendulumParams:
+def from_identified(a=PAPER_FIT[0], wn=PAPER_FIT[1], xi=PAPER_FIT[2], m=48.0, g=GRAVITY) -> PendulumParams:
     """Back out (K, b, l) from the identified fit a / (s² + 2ξω_n s + ω_n²) (eq. 3.4).
 
     K/ml² = a, b/ml² = 2ξω_n, g/l = a − ω_n²; the mass m (kg) is not

@@ -32,6 +32,9 @@ from reach_jax.balance.scenario import Scenario, hand_force
 from reach_jax.balance.zmp import zmp_of_data
 from reach_jax.errors import InvalidParameterError, ShapeError
 
+DECIMATION = 2
+"""Default physics steps per control tick: 2 ms physics, a 4 ms (250 Hz) controller."""
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +69,7 @@ class Trajectory:
     force: jax.Array
 
 
-def controller_plant(sim: BalanceSim, decimation: int = 1, spec_plants=None) -> StateSpace:
+def controller_plant(sim: BalanceSim, decimation: int = DECIMATION, spec_plants=None) -> StateSpace:
     """Both planes' ZOH plants at the control sample time dt·decimation, stacked on axis 0.
 
     By default the plants the model was built with (the controller knows the
@@ -96,7 +99,9 @@ def physics_step(sim: BalanceSim, mx, d, ctrl: jax.Array, force: jax.Array):
     return mjx.step(mx, d)
 
 
-def rollout_one(sim: BalanceSim, mx, controller: BalanceController, s: Scenario, n_ticks: int, decimation: int = 1):
+def rollout_one(
+    sim: BalanceSim, mx, controller: BalanceController, s: Scenario, n_ticks: int, decimation: int = DECIMATION
+):
     """One scenario for ``n_ticks`` control ticks → :class:`Trajectory`. Pure; vmap over ``s`` to batch."""
     d0 = initial_data(sim, mx)
     dtype = d0.qpos.dtype
@@ -140,7 +145,7 @@ def canonical_scenarios(s: Scenario, dtype) -> Scenario:
     )
 
 
-def n_ticks_for(sim: BalanceSim, duration: float, decimation: int = 1) -> int:
+def n_ticks_for(sim: BalanceSim, duration: float, decimation: int = DECIMATION) -> int:
     """Control ticks in ``duration`` seconds (at least 1); raises on a non-positive duration."""
     if not (np.isfinite(duration) and duration > 0):
         raise InvalidParameterError(f"duration={duration!r} s must be positive")
@@ -148,7 +153,7 @@ def n_ticks_for(sim: BalanceSim, duration: float, decimation: int = 1) -> int:
 
 
 def rollout(
-    sim: BalanceSim, controller: BalanceController, scenarios: Scenario, duration: float, decimation: int = 1
+    sim: BalanceSim, controller: BalanceController, scenarios: Scenario, duration: float, decimation: int = DECIMATION
 ) -> Trajectory:
     """Roll out a batch of scenarios (leading axis of ``scenarios``) for ``duration`` seconds.
 

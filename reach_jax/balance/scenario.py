@@ -149,7 +149,7 @@ def stack(scenarios) -> Scenario:
 
 
 def random_scenarios(
-    key, n: int, duration: float, max_mass: float = 5.0, max_push: float = 80.0, noise_std: float = 0.0
+    key, n: int, duration: float, max_mass: float = 5.0, max_push: float = 50.0, noise_std: float = 0.0
 ) -> Scenario:
     """``n`` random combinations of push, collision, lift and release inside [0, duration] s.
 
