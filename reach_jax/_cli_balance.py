@@ -26,7 +26,7 @@ def add_parsers(sub) -> None:
     t.add_argument("--heldout", type=int, default=16, help="held-out scenarios (random, default 16)")
     t.add_argument("--duration", type=float, default=1.0, help="training horizon, s (default 1)")
     t.add_argument("--eval-duration", type=float, default=3.0, help="held-out horizon, s (default 3)")
-    t.add_argument("--lr", type=float, default=0.05, help="adam learning rate on the log-parameters")
+    t.add_argument("--lr", type=float, default=0.03, help="adam learning rate on the log-parameters")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--json", action="store_true", help="print JSON")
 

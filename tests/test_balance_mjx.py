@@ -17,6 +17,7 @@ from reach_jax.balance import tune as T
 from reach_jax.errors import InvalidParameterError, ShapeError, UnknownNameError
 
 DURATION = 5.0
+TRAIN_HORIZON = 1.0
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +135,7 @@ def test_identification_reproduces_the_paper_fit_within_2_percent(sim):
 
 @pytest.fixture(scope="module")
 def train():
-    s = scenario.random_scenarios(jax.random.key(3), 2, 0.5)
+    s = scenario.random_scenarios(jax.random.key(3), 4, TRAIN_HORIZON)
     return rollout.canonical_scenarios(s, jnp.float64)
 
 
@@ -142,7 +143,7 @@ def test_tuning_gradient_matches_finite_differences(sim, train):
     """Forward-mode gradient through mjx.step with contact against central differences (float64)."""
     theta = T.design_to_params(T.paper_design(sim))
     u_max = jnp.full((2,), 0.1)
-    n = rollout.n_ticks_for(sim, 0.5)
+    n = rollout.n_ticks_for(sim, TRAIN_HORIZON)
     args = (sim, sim.mjx_model, train, n, rollout.DECIMATION, u_max, T.LossWeights())
     v, g = T._value_and_grad(theta, *args)
     f = jax.jit(T.batch_loss, static_argnums=(1, 4, 5, 7))
@@ -157,7 +158,7 @@ def test_tuning_gradient_matches_finite_differences(sim, train):
 
 
 def test_gradient_tuning_lowers_the_loss_and_beats_the_paper_design_held_out(sim, train, controllers):
-    res = T.tune(sim, train, steps=8, duration=0.5, lr=0.1, progress=False)
+    res = T.tune(sim, train, steps=8, duration=TRAIN_HORIZON, lr=0.03, progress=False)
     assert res.history.min() < res.history[0]
     heldout = scenario.random_scenarios(jax.random.key(11), 2, DURATION)
     tuned = T.evaluate(sim, res.controller, heldout, DURATION)

@@ -129,3 +129,36 @@ def test_bench_posture_quick(small_table):
     assert agree["same_minimum"] >= 7
     assert agree["max_abs_dtheta"] < 1e-4  # float32 solve vs float64 SLSQP at the same minimum
     assert all(np.isfinite(v) and v > 0 for v in res["ratios"].values())
+
+
+# ----------------------------------------------------------------------------- balance
+
+
+def test_balance_lift_json_and_plot(capsys, tmp_path):
+    png = tmp_path / "zmp.png"
+    rc, out, err = _run(capsys, "balance", "--scenario", "lift", "--mass", "5", "--duration", "4", "--json",
+                        "--plot", str(png))  # fmt: skip
+    assert rc == 0, err
+    rec = json.loads(out)
+    for key in ("peak_zmp_m", "final_zmp_m", "settling_time_s", "inside_support", "foot_lifted"):
+        assert key in rec
+    assert rec["inside_support"] is True and rec["foot_lifted"] is False
+    assert 0.01 < rec["peak_zmp_m"] < 0.14  # the payload moves the ZMP by centimetres, still on the soles
+    assert rec["final_zmp_m"] < 0.005  # and the PI compensator brings it back
+    assert png.stat().st_size > 10_000  # a real figure, not an empty file
+
+
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (("balance", "--scenario", "jump"), "unknown scenario"),
+        (("balance", "--controller", "pid"), "unknown controller"),
+        (("balance", "--gains", "missing.json"), "does not exist"),
+        (("balance", "--mass", "-3"), "--mass"),
+        (("identify", "--f1", "1000"), "f0 < f1"),
+    ],
+)
+def test_balance_bad_inputs_exit_2(capsys, argv, msg):
+    rc, out, err = _run(capsys, *argv)
+    assert rc == 2
+    assert msg in err and out == ""

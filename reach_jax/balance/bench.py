@@ -59,7 +59,7 @@ def _c_rollout_steps_per_s(sim, batch: int, n_steps: int) -> float | None:
 def bench_rollout(batches=(1, 256, 4096), duration: float = 0.5, repeat: int = 3, log=print) -> dict:
     """Steps/s of the vmapped rollout (paper controller, random scenarios) per batch size, plus C MuJoCo."""
     sim = model.make_sim()
-    ctrl = T.baseline_controllers(sim)["paper"]
+    ctrl = T.design_controller(sim, T.paper_design(sim))
     n_ticks = rollout.n_ticks_for(sim, duration)
     steps = n_ticks * rollout.DECIMATION
     rows = []

@@ -54,7 +54,8 @@ class LossWeights:
 
     ZMP term (‖ZMP‖/zmp_scale)²·(1 + late·t/T) (later errors weigh more: settling),
     COM-rate term rate·(|u̇|/rate_scale)², and a support penalty
-    support·(relu(margin_target − margin)/zmp_scale)². Added once per batch:
+    support·(relu(margin_target − margin)/zmp_scale)², a foot-lift term
+    lift·(foot_lift/lift_scale)². Added once per batch:
     stability·relu(min_decay − r)² with r (s⁻¹) the slowest decay rate of the
     linear closed loop (:func:`closed_loop_decay_rate`), because a short
     training horizon cannot see a slowly growing mode (without it, gains tuned
@@ -63,8 +64,10 @@ class LossWeights:
 
     zmp_scale: float = 0.01
     late: float = 2.0
-    rate: float = 0.05
+    rate: float = 0.5
     rate_scale: float = 0.2
+    lift: float = 10.0
+    lift_scale: float = 0.002
     support: float = 10.0
     margin_target: float = 0.02
     stability: float = 100.0
@@ -81,7 +84,8 @@ def scenario_loss(traj: Trajectory, sim: BalanceSim, w: LossWeights = LossWeight
     rate = w.rate * jnp.sum((du / w.rate_scale) ** 2, axis=-1)
     margin = support_margin(traj.zmp, sim.spec.support_polygon())
     supp = w.support * (jax.nn.relu(w.margin_target - margin) / w.zmp_scale) ** 2
-    return jnp.mean(zmp + rate + supp)
+    lift = w.lift * (traj.foot_lift / w.lift_scale) ** 2
+    return jnp.mean(zmp + rate + supp + lift)
 
 
 def closed_loop_matrix(pd, K, L, kp, ki) -> jax.Array:
@@ -175,7 +179,7 @@ def baseline_controllers(sim: BalanceSim, decimation: int = DECIMATION) -> dict[
 
 
 _TUNED = ("wn", "zeta", "wn_obs", "zeta_obs", "kp", "ki")
-BOUNDS = {"wn": (2.0, 12.0), "zeta": (0.2, 2.0), "wn_obs": (2.0, 100.0), "zeta_obs": (0.3, 2.0), "kp": (1e-4, 0.2),
+BOUNDS = {"wn": (2.0, 9.0), "zeta": (0.3, 1.5), "wn_obs": (4.0, 30.0), "zeta_obs": (0.5, 1.5), "kp": (1e-4, 0.15),
           "ki": (1e-3, 5.0)}  # fmt: skip
 """Box the tuner projects onto (k_p below 1/|D| ≈ 0.26, where the ZMP feedthrough closes an algebraic loop)."""
 
