@@ -199,3 +199,20 @@ def test_bad_inputs_raise_clear_errors(sim, controllers):
         model.make_sim(dataclasses.replace(model.drc_hubo_balance(), K=(100.0, 100.0)))  # K < m g l: falls
     with pytest.raises(InvalidParameterError):
         sysid.identify(sim, f1=1000.0)
+
+
+def test_chunked_rollout_equals_one_call(sim, controllers):
+    """Chunks (the last one padded) return the same lanes, in the caller's order, as whole vmapped calls.
+
+    All calls have the module's one compiled shape (2 lanes × 5 s).
+    """
+    scs = scenario.stack([scenario.preset("push"), scenario.preset("lift", mass=2.0), scenario.preset("collision")])
+    take = lambda idx: jax.tree.map(lambda x: x[np.asarray(idx)], scs)  # noqa: E731
+    parts = rollout.rollout(sim, controllers["paper"], scs, DURATION, chunk=2)
+    first = rollout.rollout(sim, controllers["paper"], take([0, 1]), DURATION, chunk=None)
+    last = rollout.rollout(sim, controllers["paper"], take([2, 2]), DURATION, chunk=None)
+    for p, a, b in zip(jax.tree.leaves(parts), jax.tree.leaves(first), jax.tree.leaves(last)):
+        expected = np.concatenate([np.asarray(a), np.asarray(b)[:1]])
+        np.testing.assert_allclose(np.asarray(p), expected, rtol=0, atol=1e-12)
+    with pytest.raises(InvalidParameterError):
+        rollout.rollout(sim, controllers["paper"], scs, DURATION, chunk=0)

@@ -136,7 +136,7 @@ def test_bench_posture_quick(small_table):
 
 def test_balance_lift_json_and_plot(capsys, tmp_path):
     png = tmp_path / "zmp.png"
-    rc, out, err = _run(capsys, "balance", "--scenario", "lift", "--mass", "5", "--duration", "4", "--json",
+    rc, out, err = _run(capsys, "balance", "--scenario", "lift", "--mass", "5", "--duration", "5", "--json",
                         "--plot", str(png))  # fmt: skip
     assert rc == 0, err
     rec = json.loads(out)

@@ -64,23 +64,25 @@ def bench_rollout(batches=(1, 256, 4096), duration: float = 0.5, repeat: int = 3
     steps = n_ticks * rollout.DECIMATION
     rows = []
     for b in batches:
-        scs = rollout.canonical_scenarios(scenario.random_scenarios(jax.random.key(b), b, duration),
-                                          sim.mjx_model.opt.timestep.dtype)  # fmt: skip
+        dtype = sim.mjx_model.opt.timestep.dtype
+        scs = rollout.canonical_scenarios(scenario.random_scenarios(jax.random.key(b), b, duration), dtype)
+        lanes = min(b, rollout.CHUNK)
         t0 = time.perf_counter()
-        comp = rollout._rollout_batch.lower(sim, sim.mjx_model, ctrl, scs, n_ticks, rollout.DECIMATION).compile()
+        part = jax.tree.map(lambda x, lanes=lanes: x[:lanes], scs)
+        rollout._rollout_batch.lower(sim, sim.mjx_model, ctrl, part, n_ticks, rollout.DECIMATION).compile()
         t_compile = time.perf_counter() - t0
+        jax.block_until_ready(rollout.rollout(sim, ctrl, scs, duration))  # warm the jit cache for this shape
         times = []
         for _ in range(repeat):
             t0 = time.perf_counter()
-            jax.block_until_ready(comp(sim.mjx_model, ctrl, scs))
+            jax.block_until_ready(rollout.rollout(sim, ctrl, scs, duration))
             times.append(time.perf_counter() - t0)
         med = float(np.median(times))
-        row = {"batch": b, "steps": steps, "compile_s": t_compile, "run_s_median": med,
+        row = {"batch": b, "chunk": lanes, "steps": steps, "compile_s": t_compile, "run_s_median": med,
                "run_s_min": float(min(times)), "steps_per_s": b * steps / med}  # fmt: skip
         rows.append(row)
-        log(
-            f"  MJX rollout batch {b:>6}: {row['steps_per_s']:.3g} steps/s (compile {t_compile:.1f} s, run {med:.3f} s)"
-        )
+        log(f"  MJX rollout batch {b:>6} (chunks of {lanes}): {row['steps_per_s']:.3g} steps/s "
+            f"(compile {t_compile:.1f} s, run {med:.3f} s)")  # fmt: skip
     c1 = _c_mujoco_steps_per_s(sim, 20_000)
     log(f"  C MuJoCo mj_step, 1 thread: {c1:.3g} steps/s")
     cr = _c_rollout_steps_per_s(sim, max(batches), steps)

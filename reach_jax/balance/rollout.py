@@ -152,14 +152,27 @@ def n_ticks_for(sim: BalanceSim, duration: float, decimation: int = DECIMATION) 
     return max(1, int(round(duration / (sim.dt * decimation))))
 
 
+CHUNK = 256
+"""Lanes per compiled call of :func:`rollout`. On the 2-core CPU, batch 256 ran fastest (2.2e4 steps/s; 1.7e4 at
+1024) and the compile at batch 4096 had not finished after 4 min (35 s at 1024), so big batches run as chunks."""
+
+
 def rollout(
-    sim: BalanceSim, controller: BalanceController, scenarios: Scenario, duration: float, decimation: int = DECIMATION
+    sim: BalanceSim,
+    controller: BalanceController,
+    scenarios: Scenario,
+    duration: float,
+    decimation: int = DECIMATION,
+    chunk: int | None = CHUNK,
 ) -> Trajectory:
     """Roll out a batch of scenarios (leading axis of ``scenarios``) for ``duration`` seconds.
 
     Validates eagerly, then runs the jitted, vmapped :func:`rollout_one`;
     returns a :class:`Trajectory` with a leading batch axis. A single (unbatched)
-    scenario is accepted and returns an unbatched trajectory.
+    scenario is accepted and returns an unbatched trajectory. Batches larger
+    than ``chunk`` lanes run as equal chunks of one compiled shape (the last one
+    padded by repeating its final lane, the padding dropped); ``chunk=None``
+    runs the whole batch in one call.
     """
     if not isinstance(decimation, int) or decimation < 1:
         raise InvalidParameterError(f"decimation={decimation!r} must be a positive integer")
@@ -173,5 +186,19 @@ def rollout(
     single = len(batch) == 0
     if single:
         scenarios = jax.tree.map(lambda x: x[None], scenarios)
-    traj = _rollout_batch(sim, sim.mjx_model, controller, scenarios, n_ticks_for(sim, duration, decimation), decimation)
+    if chunk is not None and (not isinstance(chunk, int) or chunk < 1):
+        raise InvalidParameterError(f"chunk={chunk!r} must be a positive integer or None")
+    n_ticks = n_ticks_for(sim, duration, decimation)
+    n = scenarios.batch_shape[0]
+    if chunk is None or n <= chunk:
+        traj = _rollout_batch(sim, sim.mjx_model, controller, scenarios, n_ticks, decimation)
+    else:
+        pad = (-n) % chunk
+        idx = np.concatenate([np.arange(n), np.full(pad, n - 1)])
+        parts = []
+        for start in range(0, n + pad, chunk):
+            sl = idx[start : start + chunk]
+            part = jax.tree.map(lambda x, sl=sl: x[sl], scenarios)
+            parts.append(_rollout_batch(sim, sim.mjx_model, controller, part, n_ticks, decimation))
+        traj = jax.tree.map(lambda *xs: jnp.concatenate(xs)[:n], *parts)
     return jax.tree.map(lambda x: x[0], traj) if single else traj
