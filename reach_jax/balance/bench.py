@@ -66,7 +66,7 @@ def bench_rollout(batches=(1, 256, 4096), duration: float = 0.5, repeat: int = 3
     for b in batches:
         dtype = sim.mjx_model.opt.timestep.dtype
         scs = rollout.canonical_scenarios(scenario.random_scenarios(jax.random.key(b), b, duration), dtype)
-        lanes = min(b, rollout.CHUNK)
+        lanes = min(b, rollout.resolve_chunk("auto") or b)
         t0 = time.perf_counter()
         part = jax.tree.map(lambda x, lanes=lanes: x[:lanes], scs)
         rollout._rollout_batch.lower(sim, sim.mjx_model, ctrl, part, n_ticks, rollout.DECIMATION).compile()

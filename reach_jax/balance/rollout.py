@@ -153,8 +153,18 @@ def n_ticks_for(sim: BalanceSim, duration: float, decimation: int = DECIMATION) 
 
 
 CHUNK = 256
-"""Lanes per compiled call of :func:`rollout`. On the 2-core CPU, batch 256 ran fastest (2.2e4 steps/s; 1.7e4 at
-1024) and the compile at batch 4096 had not finished after 4 min (35 s at 1024), so big batches run as chunks."""
+"""Lanes per compiled call of :func:`rollout` on a CPU (``chunk="auto"``). On the 2-core CPU, batch 256 ran fastest
+(2.2e4 steps/s; 1.7e4 at 1024) and the compile at batch 4096 had not finished after 4 min (35 s at 1024), so big
+batches run as chunks there. On an accelerator ``"auto"`` runs the whole batch in one call."""
+
+
+def resolve_chunk(chunk) -> int | None:
+    """``"auto"`` → :data:`CHUNK` on the CPU backend, None (no chunking) elsewhere; ints and None pass through."""
+    if chunk == "auto":
+        return CHUNK if jax.default_backend() == "cpu" else None
+    if chunk is not None and (not isinstance(chunk, int) or chunk < 1):
+        raise InvalidParameterError(f"chunk={chunk!r} must be a positive integer, None or 'auto'")
+    return chunk
 
 
 def rollout(
@@ -163,7 +173,7 @@ def rollout(
     scenarios: Scenario,
     duration: float,
     decimation: int = DECIMATION,
-    chunk: int | None = CHUNK,
+    chunk: int | None | str = "auto",
 ) -> Trajectory:
     """Roll out a batch of scenarios (leading axis of ``scenarios``) for ``duration`` seconds.
 
@@ -172,7 +182,7 @@ def rollout(
     scenario is accepted and returns an unbatched trajectory. Batches larger
     than ``chunk`` lanes run as equal chunks of one compiled shape (the last one
     padded by repeating its final lane, the padding dropped); ``chunk=None``
-    runs the whole batch in one call.
+    runs the whole batch in one call; ``"auto"`` chunks on the CPU only (:data:`CHUNK`).
     """
     if not isinstance(decimation, int) or decimation < 1:
         raise InvalidParameterError(f"decimation={decimation!r} must be a positive integer")
@@ -186,8 +196,7 @@ def rollout(
     single = len(batch) == 0
     if single:
         scenarios = jax.tree.map(lambda x: x[None], scenarios)
-    if chunk is not None and (not isinstance(chunk, int) or chunk < 1):
-        raise InvalidParameterError(f"chunk={chunk!r} must be a positive integer or None")
+    chunk = resolve_chunk(chunk)
     n_ticks = n_ticks_for(sim, duration, decimation)
     n = scenarios.batch_shape[0]
     if chunk is None or n <= chunk:
