@@ -61,7 +61,8 @@ def _controller(args, sim):
     names = {"paper": "paper", "lqr": "lqr", "open-loop": "open loop"}
     if args.controller not in names:
         raise UnknownNameError(f"unknown controller {args.controller!r}: expected one of {tuple(names)}")
-    return args.controller, T.baseline_controllers(sim)[names[args.controller]]
+    name = names[args.controller]
+    return args.controller, T.baseline_controllers(sim, names=(name,))[name]
 
 
 def balance(args) -> int:

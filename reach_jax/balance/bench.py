@@ -1,8 +1,8 @@
 """Throughput of the balance rollout: vmapped MJX (controller in the loop) next to C MuJoCo on the same model.
 
 Figures are physics steps per second (one step = 2 ms of simulated time);
-compile time is measured apart from run time, every clock read follows
-``block_until_ready``.
+compile time (the first call less a median run, so the shape compiles once) is
+reported apart from run time, every clock read follows ``block_until_ready``.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import numpy as np
 
 from reach_jax.balance import model, rollout, scenario
 from reach_jax.balance import tune as T
+from reach_jax.bench import _time_eager
 
 
 def _c_mujoco_steps_per_s(sim, n_steps: int) -> float:
@@ -68,16 +69,11 @@ def bench_rollout(batches=(1, 256, 4096), duration: float = 0.5, repeat: int = 3
         scs = rollout.canonical_scenarios(scenario.random_scenarios(jax.random.key(b), b, duration), dtype)
         lanes = min(b, rollout.resolve_chunk("auto") or b)
         t0 = time.perf_counter()
-        part = jax.tree.map(lambda x, lanes=lanes: x[:lanes], scs)
-        rollout._rollout_batch.lower(sim, sim.mjx_model, ctrl, part, n_ticks, rollout.DECIMATION).compile()
-        t_compile = time.perf_counter() - t0
-        jax.block_until_ready(rollout.rollout(sim, ctrl, scs, duration))  # warm the jit cache for this shape
-        times = []
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            jax.block_until_ready(rollout.rollout(sim, ctrl, scs, duration))
-            times.append(time.perf_counter() - t0)
+        jax.block_until_ready(rollout.rollout(sim, ctrl, scs, duration))  # compiles this shape, then runs it once
+        t_first = time.perf_counter() - t0
+        times, _ = _time_eager(lambda scs=scs: rollout.rollout(sim, ctrl, scs, duration), repeat)
         med = float(np.median(times))
+        t_compile = max(t_first - med, 0.0)  # the first call's compile: first call minus a median run
         row = {"batch": b, "chunk": lanes, "steps": steps, "compile_s": t_compile, "run_s_median": med,
                "run_s_min": float(min(times)), "steps_per_s": b * steps / med}  # fmt: skip
         rows.append(row)

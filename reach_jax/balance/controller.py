@@ -122,7 +122,7 @@ def plane_step(plant_d: StateSpace, K, L, kp, ki, u_max, xhat, z, u_prev, y):
 
 def controller_step(plant_d: StateSpace, gains: ControllerGains, state: ControllerState, y: jax.Array):
     """One tick for both planes: ``y`` (2,) measured ZMP (m) → (u (2,) COM reference in m, new state)."""
-    u, xhat, z = jax.vmap(lambda p, K, L, kp, ki, um, xh, zz, up, yy: plane_step(p, K, L, kp, ki, um, xh, zz, up, yy))(
+    u, xhat, z = jax.vmap(plane_step)(
         plant_d, gains.K, gains.L, gains.kp, gains.ki, gains.u_max, state.xhat, state.z, state.u, y
     )
     return u, ControllerState(xhat=xhat, z=z, u=u)

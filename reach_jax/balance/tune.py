@@ -43,7 +43,7 @@ from reach_jax.balance.rollout import (
     rollout_one,
 )
 from reach_jax.balance.scenario import Scenario
-from reach_jax.errors import InvalidParameterError
+from reach_jax.errors import InvalidParameterError, UnknownNameError
 
 GAINS_FORMAT = "reach_jax.balance.gains/1"
 
@@ -168,14 +168,24 @@ def lqr_controller(sim: BalanceSim, decimation: int = DECIMATION, u_max: float =
     return BalanceController(pd, gains)
 
 
-def baseline_controllers(sim: BalanceSim, decimation: int = DECIMATION) -> dict[str, BalanceController]:
-    """{"open loop", "paper", "lqr"} controllers for ``sim``."""
-    pd = controller_plant(sim, decimation)
-    return {
-        "open loop": BalanceController(pd, open_loop_gains(dt=pd.dt)),
-        "paper": design_controller(sim, paper_design(sim), decimation),
-        "lqr": lqr_controller(sim, decimation),
+BASELINES = ("open loop", "paper", "lqr")
+
+
+def baseline_controllers(
+    sim: BalanceSim, decimation: int = DECIMATION, names=BASELINES
+) -> dict[str, BalanceController]:
+    """The named baselines for ``sim`` (default all of :data:`BASELINES`); builds only those asked for."""
+    builders = {
+        "open loop": lambda: BalanceController(
+            controller_plant(sim, decimation), open_loop_gains(dt=sim.dt * decimation)
+        ),
+        "paper": lambda: design_controller(sim, paper_design(sim), decimation),
+        "lqr": lambda: lqr_controller(sim, decimation),
     }
+    unknown = [n for n in names if n not in builders]
+    if unknown:
+        raise UnknownNameError(f"unknown baseline controller(s) {unknown}: expected names from {BASELINES}")
+    return {n: builders[n]() for n in names}
 
 
 _TUNED = ("wn", "zeta", "wn_obs", "zeta_obs", "kp", "ki")
