@@ -174,7 +174,9 @@ def bench_posture(
     for n in batches:
         # The public entry point: first start for every lane, the fallback start for the failed ones.
         args = args_for(n)
-        c, _, _ = _time(_solve_pelvis_batch, (*args, r), 0, hand="right", options=replace(opts, starts=1))
+        c, _, _ = _time(
+            _solve_pelvis_batch, (*args, jnp.zeros(n, dt), r), 0, hand="right", options=replace(opts, starts=1)
+        )
         ts, out = _time_eager(lambda a=args: solve_pelvis(*a, robot=r, options=opts), repeat)
         med = statistics.median(ts)
         ok = float(np.mean(Status.is_ok(out.status)))
@@ -185,7 +187,7 @@ def bench_posture(
     # The paper's single start from Θ0 with a shorter budget: faster, fewer lanes converge.
     fast = SolverOptions(starts=1, max_iter=8)
     n = max(batches)
-    c, ts, out = _time(_solve_pelvis_batch, (*args_for(n), r), repeat, hand="right", options=fast)
+    c, ts, out = _time(_solve_pelvis_batch, (*args_for(n), jnp.zeros(n, dt), r), repeat, hand="right", options=fast)
     med = statistics.median(ts)
     ok = float(np.mean(Status.is_ok(out.status)))
     rows.append(Row("solve_pelvis 1 start/8 it", n, c, med, min(ts), max(ts), n / med, f"ok {ok:.1%}"))
@@ -238,7 +240,7 @@ def bench_posture(
             T, _, th0, w = args_for(n)
             mm = jnp.full((n,), 0.04, dt)
             rpy = jnp.zeros((n, 3), dt)
-            fargs = (T, mm, rpy, th0, w, r, tab)
+            fargs = (T, mm, rpy, th0, w, jnp.zeros(n, dt), r, tab)
             static = dict(hand="right", options=opts, ik_options=ArmIKOptions(), mm_rtol=0.02)
             c, ts, out = _time(_select_batch, fargs, repeat, **static)
             med = statistics.median(ts)

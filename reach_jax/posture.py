@@ -3,6 +3,9 @@
     min_Θ f(Θ) = Σ_i W_S,i (θ_i − θ0_i)²        (2.17; W_S = 1 gives 2.7.1)
     s.t.  g(Θ) = ‖T − P(Θ)‖² − l0² = 0          (2.7.2)
 
+or, for the energy objective of §2.3, f = w_D·(2.17) + w_E·E_T/E_unit with E_T
+of :mod:`reach_jax.energy` (:func:`total_objective`).
+
 Units: θ1 in metres, θ2 and θ3 in radians, so f mixes m² and rad²; W_S
 (1/m², 1/rad²) is how a user normalises it. g is in m².
 
@@ -19,6 +22,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from reach_jax import energy as _energy
 from reach_jax.kinematics import shoulder_position
 from reach_jax.linalg import keep, sincos
 from reach_jax.robot import Hand, HumanoidModel
@@ -108,3 +112,20 @@ def kkt_residual(
     g, dg, _ = constraint_terms(list(theta), list(target), l0, d12, robot.lb, robot.theta01)
     stat = 2.0 * weights * (theta - theta0) - lam * jnp.stack(dg)
     return jnp.concatenate([stat, g[None]])
+
+
+def energy_term(theta, targets, theta0, payload, robot: HumanoidModel, hands, energy_options) -> jax.Array:
+    """E_T/E_unit (dimensionless) of posture Θ (3,) reaching ``targets`` (m, 3) from Θ0 (§2.3, eq. 2.13–2.15)."""
+    d12s = jnp.stack([robot.d12_signed(h) for h in hands]).astype(theta.dtype)
+    e = _energy.posture_energy(theta, targets, theta0, payload, robot, d12s, energy_options)
+    return e / energy_options.scale(robot)
+
+
+def total_objective(
+    theta, targets, theta0, weights, payload, robot: HumanoidModel, hands, w_disp, w_energy, energy_options
+) -> jax.Array:
+    """f(Θ) = w_D·Σ W_S,i (θ_i − θ0_i)² + w_E·E_T/E_unit: the solver's objective in array form. Scalar."""
+    f = w_disp * objective(theta, theta0, weights)
+    if w_energy:
+        f = f + w_energy * energy_term(theta, targets, theta0, payload, robot, hands, energy_options)
+    return f

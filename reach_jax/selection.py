@@ -19,7 +19,9 @@ import numpy as np
 from reach_jax import validate as V
 from reach_jax.arm import ArmIKOptions, best_of_seeds, reach_rotation, seed_configs
 from reach_jax.errors import ShapeError
+from reach_jax.implicit import attach
 from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
+from reach_jax.posture import energy_term, total_objective
 from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
 from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis, needs_fallback
 from reach_jax.status import Status
@@ -78,22 +80,57 @@ def _all_finite(*xs) -> jax.Array:
     return ok
 
 
-def _pelvis(targets, l0s, theta0, weights, robot: HumanoidModel, hands: tuple[str, ...], options: SolverOptions):
-    """lm_pelvis on arrays: targets (m, 3), l0s (m,)."""
+def _pelvis(
+    targets, l0s, theta0, weights, payload, robot: HumanoidModel, hands: tuple[str, ...], options: SolverOptions
+):
+    """lm_pelvis on arrays: targets (m, 3), l0s (m,), payload (kg).
+
+    With ``options.implicit_diff`` the LM iterations run on stopped inputs and
+    the solution is re-attached to them by the implicit function theorem
+    (:mod:`reach_jax.implicit`), so derivatives never go through the loop.
+    """
     dt = theta0.dtype
-    f = functools.partial(jnp.asarray, dtype=dt)
-    return lm_pelvis(
-        [[targets[j, k] for k in range(3)] for j in range(len(hands))],
-        [l0s[j] for j in range(len(hands))],
-        [theta0[i] for i in range(3)],
-        [weights[i] for i in range(3)],
-        [f(robot.d12_signed(h)) for h in hands],
-        f(robot.lb),
-        f(robot.theta01),
-        [f(robot.theta_min[i]) for i in range(3)],
-        [f(robot.theta_max[i]) for i in range(3)],
-        options,
-    )
+    payload = jnp.asarray(payload, dt)
+    w_disp, w_energy = options.objective_weights()
+    spec = (w_disp, w_energy, options.energy)
+
+    def solve(targets, l0s, theta0, weights, payload, robot):
+        f = functools.partial(jnp.asarray, dtype=dt)
+        extra = None
+        if w_energy:
+
+            def energy(t):
+                return w_energy * energy_term(t, targets, theta0, payload, robot, hands, options.energy)
+
+            def extra(th):
+                t = jnp.stack(th)
+                v, g = jax.value_and_grad(energy)(t)
+                H = jax.hessian(energy)(t)
+                return v, [g[i] for i in range(3)], [[H[i, k] for k in range(3)] for i in range(3)]
+
+        return lm_pelvis(
+            [[targets[j, k] for k in range(3)] for j in range(len(hands))],
+            [l0s[j] for j in range(len(hands))],
+            [theta0[i] for i in range(3)],
+            [weights[i] for i in range(3)],
+            [f(robot.d12_signed(h)) for h in hands],
+            f(robot.lb),
+            f(robot.theta01),
+            [f(robot.theta_min[i]) for i in range(3)],
+            [f(robot.theta_max[i]) for i in range(3)],
+            options,
+            extra,
+        )
+
+    data = (targets, l0s, theta0, weights, payload, robot)
+    if not options.implicit_diff:
+        return solve(*data)
+    out = solve(*jax.lax.stop_gradient(data))
+    Q = jax.lax.stop_gradient(jnp.concatenate([out["theta"], out["lam"]]))
+    Q = attach(Q, out["active"], out["status"], data, hands, spec)
+    out = dict(out, theta=Q[:3], lam=Q[3:], kkt=jax.lax.stop_gradient(out["kkt"]))
+    out["objective"] = total_objective(Q[:3], targets, theta0, weights, payload, robot, hands, *spec)
+    return out
 
 
 _SAFE_TARGET = (0.3, -0.3, 0.6)
@@ -107,23 +144,34 @@ def solve_pelvis_one(
     robot: HumanoidModel,
     hand: Hand = "right",
     options: SolverOptions = SolverOptions(),
+    payload: jax.Array | float = 0.0,
 ) -> PostureSolution:
     """The reduced problem for one target: min f(Θ) s.t. ‖T − P(Θ)‖ = l0 within bounds (eq. 2.7–2.12).
+
+    Differentiable: ``jax.grad`` / ``jax.jacfwd`` of the returned ``theta``
+    and ``lam`` w.r.t. the target, l0, Θ0, W_S, the payload or the robot's
+    parameters use the implicit function theorem on the KKT system
+    (:mod:`reach_jax.implicit`); lanes whose status is not a valid answer get
+    zero derivatives. Works under ``jax.vmap``.
 
     Args:
         target: (3,) T (m, world frame). l0: shoulder-to-target distance (m).
         theta0: (3,) initial posture Θ0. weights: (3,) W_S (eq. 2.17).
+        options: solver settings, including the objective (displacement or
+            energy, §2.3). payload: kg in the hand, for the energy objective.
 
     Returns:
         A :class:`PostureSolution` without arm fields. A non-finite input gives
         ``NONFINITE_INPUT`` and NaN outputs for this lane only.
     """
-    finite = _all_finite(target, l0, theta0, weights)
+    payload = jnp.asarray(payload, theta0.dtype)
+    finite = _all_finite(target, l0, theta0, weights, payload)
     target = jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype))
     l0 = jnp.where(finite, l0, 0.5)
     theta0 = jnp.where(finite, theta0, 0.0)
     weights = jnp.where(finite, weights, 1.0)
-    out = _pelvis(target[None], l0[None], theta0, weights, robot, (hand,), options)
+    payload = jnp.where(finite, payload, 0.0)
+    out = _pelvis(target[None], l0[None], theta0, weights, payload, robot, (hand,), options)
     nan = jnp.asarray(jnp.nan, theta0.dtype)
     return PostureSolution(
         theta=jnp.where(finite, out["theta"], nan),
@@ -168,6 +216,7 @@ def select_posture(
     ik_options: ArmIKOptions = ArmIKOptions(),
     mm_rtol: float = 0.02,
     passes: int = 2,
+    payload: jax.Array | float = 0.0,
 ) -> PostureSolution:
     """Full posture for one target: l0 = g⁻¹(mm_des, orientation) (eq. 2.3), pelvis, arm, check.
 
@@ -176,6 +225,7 @@ def select_posture(
         orientation: (3,) hand orientation (rad) in the reach frame, as in the table.
         theta0, weights: (3,) Θ0 and W_S. table: the reach table of ``hand``.
         mm_rtol: relative tolerance: a converged lane has mm ≥ mm_des·(1 − mm_rtol).
+        payload: kg in the hand, for the energy objective (``options.objective``).
         passes: table → pelvis → arm passes. The table holds the best
             manipulability for a hand straight below the shoulder; in other
             directions the arm can fall short, and each further pass asks the
@@ -188,7 +238,7 @@ def select_posture(
 
     def one_pass(ask):
         l0, mm_ok = lookup_l0(table, ask, rpy)
-        red = solve_pelvis_one(jnp.where(finite, target, jnp.nan), l0, theta0, weights, robot, hand, options)
+        red = solve_pelvis_one(jnp.where(finite, target, jnp.nan), l0, theta0, weights, robot, hand, options, payload)
         theta_safe = jnp.where(jnp.isfinite(red.theta), red.theta, 0.0)
         q, reached, mm, perr = _arm(tgt, theta_safe, rpy, l0, table, robot, hand, ik_options)
         return red, mm_ok, q, reached, mm, perr
@@ -229,14 +279,16 @@ def select_posture_two_hands(
     options: SolverOptions = SolverOptions(),
     ik_options: ArmIKOptions = ArmIKOptions(),
     mm_rtol: float = 0.02,
+    payload: jax.Array | float = 0.0,
 ) -> PostureSolution:
     """Both hands on two points with one pelvis posture (Fig. 7c): two constraints 2.7.2, λ ∈ R².
 
     Args:
         targets: (2, 3) [right, left] reaching points (m). mm_des: (2,).
         orientations: (2, 3) hand orientations (rad). tables: (right, left).
+        payload: kg held by both hands (split equally), for the energy objective.
     """
-    finite = _all_finite(targets, mm_des, orientations, theta0, weights)
+    finite = _all_finite(targets, mm_des, orientations, theta0, weights, payload)
     tg = jnp.where(finite, targets, jnp.asarray([[0.3, -0.3, 0.6], [0.3, 0.3, 0.6]], targets.dtype))
     mm_safe = jnp.where(finite, mm_des, 0.0)
     rpy = jnp.where(finite, orientations, 0.0)
@@ -245,7 +297,7 @@ def select_posture_two_hands(
     lk = [lookup_l0(tables[j], mm_safe[j], rpy[j]) for j in range(2)]
     l0 = jnp.stack([lk[0][0], lk[1][0]])
     mm_ok = lk[0][1] & lk[1][1]
-    out = _pelvis(tg, l0, th0, w, robot, HANDS, options)
+    out = _pelvis(tg, l0, th0, w, jnp.where(finite, payload, 0.0), robot, HANDS, options)
     arms = [_arm(tg[j], out["theta"], rpy[j], l0[j], tables[j], robot, HANDS[j], ik_options) for j in range(2)]
     status = out["status"]
     for j in range(2):
@@ -272,26 +324,31 @@ def select_posture_two_hands(
 
 
 @functools.partial(jax.jit, static_argnames=("hand", "options"))
-def _solve_pelvis_batch(targets, l0, theta0, weights, robot, hand, options):
-    return jax.vmap(solve_pelvis_one, in_axes=(0, 0, 0, 0, None, None, None))(
-        targets, l0, theta0, weights, robot, hand, options
-    )
+def _solve_pelvis_batch(targets, l0, theta0, weights, payload, robot, hand, options):
+    def one(t, l, t0, w, p):
+        return solve_pelvis_one(t, l, t0, w, robot, hand, options, p)
+
+    return jax.vmap(one)(targets, l0, theta0, weights, payload)
 
 
 @functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol"))
-def _select_batch(targets, mm_des, orientation, theta0, weights, robot, table, hand, options, ik_options, mm_rtol):
-    fn = functools.partial(select_posture, hand=hand, options=options, ik_options=ik_options, mm_rtol=mm_rtol)
-    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(
-        targets, mm_des, orientation, theta0, weights, robot, table
-    )
+def _select_batch(
+    targets, mm_des, orientation, theta0, weights, payload, robot, table, hand, options, ik_options, mm_rtol
+):
+    def one(t, m, o, t0, w, p):
+        return select_posture(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, payload=p)
+
+    return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload)
 
 
 @functools.partial(jax.jit, static_argnames=("options", "ik_options", "mm_rtol"))
-def _select_two_batch(targets, mm_des, orientations, theta0, weights, robot, tables, options, ik_options, mm_rtol):
-    fn = functools.partial(select_posture_two_hands, options=options, ik_options=ik_options, mm_rtol=mm_rtol)
-    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(
-        targets, mm_des, orientations, theta0, weights, robot, tables
-    )
+def _select_two_batch(
+    targets, mm_des, orientations, theta0, weights, payload, robot, tables, options, ik_options, mm_rtol
+):
+    def one(t, m, o, t0, w, p):
+        return select_posture_two_hands(t, m, o, t0, w, robot, tables, options, ik_options, mm_rtol, payload=p)
+
+    return jax.vmap(one)(targets, mm_des, orientations, theta0, weights, payload)
 
 
 def _common(targets, theta0, weights, robot, *extra):
@@ -313,6 +370,7 @@ def solve_pelvis(
     robot: HumanoidModel | None = None,
     hand: Hand = "right",
     options: SolverOptions | None = None,
+    payload=None,
 ) -> PostureSolution:
     """Batched reduced solve with explicit l0 (eq. 2.7–2.12, bounded).
 
@@ -322,6 +380,14 @@ def solve_pelvis(
         theta0: (3,) or (N, 3) initial postures; default zeros (standing).
         weights: (3,) or (N, 3) W_S of eq. 2.17 (> 0); default ones.
         robot: default :func:`reach_jax.drc_hubo`. hand: "right" or "left".
+        options: solver settings; ``SolverOptions(objective="energy")``
+            selects the energy-optimal posture (§2.3).
+        payload: scalar or (N,) kg in the hand (≥ 0), for the energy
+            objective; default 0.
+
+    Eager and not traceable (the fallback start re-runs failed lanes on the
+    host). For derivatives of the posture, use :func:`solve_pelvis_one` under
+    ``jax.vmap`` with ``jax.grad`` / ``jax.jacfwd``.
 
     Returns:
         :class:`PostureSolution` with leading axis N (q_arm, mm, hand_error None).
@@ -331,7 +397,7 @@ def solve_pelvis(
     l0a = V.per_lane(l0, n, "l0")
     V.positive(l0a, "l0")
     to = functools.partial(V.to_jax, dtype=dtype)
-    args = [to(t), to(l0a), to(th0), to(w)]
+    args = [to(t), to(l0a), to(th0), to(w), to(_payload(payload, n))]
     options = options or SolverOptions()
     sol = _solve_pelvis_batch(*args, robot, hand, dataclasses.replace(options, starts=1))
     if options.starts > 1:
@@ -350,7 +416,7 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
     status = np.asarray(sol.status)
     redo = np.nonzero(needs_fallback(status) & (status != Status.NONFINITE_INPUT))[0]
     chunk = min(status.shape[0], _FALLBACK_CHUNK)
-    other = dataclasses.replace(options, starts=1, start="height" if options.start == "theta0" else "theta0")
+    other = dataclasses.replace(options, starts=1, start=options.fallback_start())
     key = (chunk, str(args[0].dtype), robot.name, hand, other)
     host = [np.asarray(a) for a in args]  # index on the host: no eager gather/slice programs to compile
     if key not in _FALLBACK_COMPILED:  # compile it with the first call, so later calls never compile
@@ -387,6 +453,7 @@ def select_postures(
     options: SolverOptions | None = None,
     ik_options: ArmIKOptions | None = None,
     mm_rtol: float = 0.02,
+    payload=None,
 ) -> PostureSolution:
     """Batched full posture selection (paper Fig. 4 plus arm IK), jitted.
 
@@ -398,7 +465,8 @@ def select_postures(
             (built once, cached on disk).
         orientation: (3,) or (N, 3) hand orientation (rad) in the reach frame,
             within the table's angle range; default zeros.
-        theta0, weights: as in :func:`solve_pelvis`.
+        theta0, weights, payload: as in :func:`solve_pelvis`.
+        options: solver settings, including the objective (displacement or energy).
         mm_rtol: converged lanes have mm ≥ mm_des·(1 − mm_rtol).
     """
     check_hand(hand)
@@ -409,7 +477,7 @@ def select_postures(
     rpy = _orientation(orientation, n, table)
     to = functools.partial(V.to_jax, dtype=dtype)
     return _select_batch(
-        to(t), to(mm), to(rpy), to(th0), to(w), robot, table, hand,
+        to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n)), robot, table, hand,
         options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol),
     )  # fmt: skip
 
@@ -426,6 +494,7 @@ def select_postures_two_hands(
     options: SolverOptions | None = None,
     ik_options: ArmIKOptions | None = None,
     mm_rtol: float = 0.02,
+    payload=None,
 ) -> PostureSolution:
     """Two-hand reaching (Fig. 7c): one pelvis posture, each hand on its point.
 
@@ -451,9 +520,16 @@ def select_postures_two_hands(
                     for j in range(2)], axis=1)  # fmt: skip
     to = functools.partial(V.to_jax, dtype=dtype)
     return _select_two_batch(
-        to(np.stack([tr, tl], axis=1)), to(mm), to(rpy), to(th0), to(w), robot, tables,
+        to(np.stack([tr, tl], axis=1)), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n)), robot, tables,
         options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol),
     )  # fmt: skip
+
+
+def _payload(payload, n: int) -> np.ndarray:
+    """(N,) payload masses (kg), ≥ 0; default 0."""
+    p = V.per_lane(payload, n, "payload", default=0.0)
+    V.nonnegative(p, "payload")
+    return p
 
 
 def _orientation(orientation, n: int, table: ReachTable) -> np.ndarray:

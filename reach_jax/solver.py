@@ -30,6 +30,8 @@ import jax.numpy as jnp
 from jax import lax
 
 from reach_jax import linalg
+from reach_jax.energy import EnergyOptions
+from reach_jax.errors import UnknownNameError
 from reach_jax.posture import constraint_terms, shoulder_terms
 from reach_jax.status import Status
 
@@ -64,8 +66,31 @@ class SolverOptions:
             costs a full second run for every lane; the batched
             :func:`reach_jax.solve_pelvis` instead re-runs only the failed
             lanes, compacted (same results).
-        start: the first start: "theta0" (Θ0 clipped to the bounds) or
-            "height" (Θ0 with θ1 moved onto the constraint, :func:`_height_start`).
+        start: the first start: "theta0" (Θ0 clipped to the bounds),
+            "height" (Θ0 with θ1 moved onto the constraint, :func:`_height_start`),
+            "displacement" (the displacement-optimal posture, solved first in
+            the same lane: cheap next to an energy solve) or "auto"
+            ("theta0" for the displacement objective, "displacement"
+            otherwise). From Θ0 the energy objective ended on a worse local
+            minimum than the displacement optimum itself for a few lanes in
+            1,000 (up to 16× its energy); from the displacement optimum it
+            descends from there. The fallback start is "height" after
+            "theta0", and "theta0" after the others.
+        objective: what f of the KKT system minimises (§2.3):
+            "displacement", f = Σ W_S,i (θ_i − θ0_i)² (eq. 2.17);
+            "energy", f = E/E_unit + energy_reg·(displacement), E the energy
+            of :func:`reach_jax.energy.posture_energy` and E_unit =
+            m_total·g·1 m (:meth:`EnergyOptions.scale`);
+            "weighted", f = displacement + energy_weight·E/E_unit.
+        energy_weight: weight of the energy term for "weighted".
+        energy_reg: weight of the displacement term for "energy". Gravity
+            barely loads yaw, so without it yaw is nearly free and the
+            minimum is not isolated (the second-order test fails).
+        energy: the energy model, measure and profile (:class:`EnergyOptions`).
+        implicit_diff: differentiate the solution by the implicit function
+            theorem on the KKT system (:mod:`reach_jax.implicit`); False
+            differentiates through the unrolled LM iterations instead (for
+            comparison; slower and less accurate for a small ``max_iter``).
     """
 
     max_iter: int = 12
@@ -77,12 +102,45 @@ class SolverOptions:
     unroll: int = 1
     track_iterations: bool = False
     starts: int = 2
-    start: str = "theta0"
+    start: str = "auto"
+    objective: str = "displacement"
+    energy_weight: float = 1.0
+    energy_reg: float = 1e-2
+    energy: EnergyOptions = EnergyOptions()
+    implicit_diff: bool = True
+
+    def __post_init__(self):
+        if self.objective not in OBJECTIVES:
+            raise UnknownNameError(f"SolverOptions.objective: {self.objective!r} is not one of {OBJECTIVES}")
+        if self.start not in STARTS:
+            raise UnknownNameError(f"SolverOptions.start: {self.start!r} is not one of {STARTS}")
+
+    def first_start(self) -> str:
+        """The start "auto" resolves to, or ``start`` itself."""
+        if self.start != "auto":
+            return self.start
+        return "theta0" if self.objective == "displacement" else "displacement"
+
+    def fallback_start(self) -> str:
+        """The second start: "height" after "theta0", else "theta0"."""
+        return "height" if self.first_start() == "theta0" else "theta0"
+
+    def objective_weights(self) -> tuple[float, float]:
+        """(weight of the displacement term, weight of E/E_unit) of f."""
+        return {
+            "displacement": (1.0, 0.0),
+            "energy": (self.energy_reg, 1.0),
+            "weighted": (1.0, self.energy_weight),
+        }[self.objective]
 
     def tolerance(self, dtype) -> float:
         if self.tol is not None:
             return self.tol
         return 1e-5 if jnp.finfo(dtype).bits == 32 else 1e-10
+
+
+OBJECTIVES = ("displacement", "energy", "weighted")
+STARTS = ("auto", "theta0", "height", "displacement")
 
 
 def _dot3(a, b):
@@ -92,25 +150,40 @@ def _dot3(a, b):
 class _Problem:
     """The data of one lane, as lists of scalars (see posture.py)."""
 
-    def __init__(self, targets, l0, theta0, weights, d12, lb, theta01, lo, hi):
+    def __init__(self, targets, l0, theta0, weights, d12, lb, theta01, lo, hi, w_disp=1.0, extra=None):
         self.m = len(l0)
         self.T, self.l0, self.d12 = targets, l0, d12
         self.th0, self.w = theta0, weights
         self.lb, self.theta01, self.lo, self.hi = lb, theta01, lo, hi
+        self.w_disp, self.extra = w_disp, extra
+
+    def objective_terms(self, th):
+        """f, ∇f (list 3) and ∇²f (3×3 lists): the weighted displacement (2.17) plus the extra term."""
+        wd = self.w_disp
+        f = sum(wd * self.w[i] * (th[i] - self.th0[i]) ** 2 for i in range(3))
+        grad = [2.0 * wd * self.w[i] * (th[i] - self.th0[i]) for i in range(3)]
+        hess = [[(2.0 * wd * self.w[i]) if i == k else 0.0 for k in range(3)] for i in range(3)]
+        if self.extra is not None:
+            fe, ge, he = self.extra(th)
+            f = f + fe
+            grad = [grad[i] + ge[i] for i in range(3)]
+            hess = [[hess[i][k] + he[i][k] for k in range(3)] for i in range(3)]
+        return f, grad, hess
 
     def lagrangian_terms(self, th, lam, one=None):
         """Stationarity (list 3), Lagrangian Hessian (3×3), constraint values and gradients."""
         cons = [
             constraint_terms(th, self.T[j], self.l0[j], self.d12[j], self.lb, self.theta01, one) for j in range(self.m)
         ]
+        _, fgrad, fhess = self.objective_terms(th)
         stat, hess = [], [[None] * 3 for _ in range(3)]
         for i in range(3):
-            s = 2.0 * self.w[i] * (th[i] - self.th0[i])
+            s = fgrad[i]
             for j in range(self.m):
                 s = s - lam[j] * cons[j][1][i]
             stat.append(s)
             for k in range(3):
-                v = (2.0 * self.w[i]) if i == k else 0.0
+                v = fhess[i][k]
                 for j in range(self.m):
                     v = v - lam[j] * cons[j][2][i][k]
                 hess[i][k] = v
@@ -168,7 +241,7 @@ def _second_order_ok(hess, dgs, act, rho=1e3):
     return (d[0] > 0) & (d[1] > 0) & (d[2] > 0)
 
 
-def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: SolverOptions):
+def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: SolverOptions, extra=None):
     """One lane of the bounded KKT–LM solve. Inputs are lists of scalars.
 
     Args:
@@ -177,21 +250,29 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
         theta0, weights: 3 scalars each: initial posture Θ0 and W_S.
         d12: m signed shoulder offsets; lb, theta01: scalars (metres).
         lo, hi: 3 scalars each: pelvis bounds.
+        extra: None, or a function of Θ (list of 3 scalars) returning the
+            value, gradient (list 3) and Hessian (3×3 lists) of an objective
+            term added to f (the energy term, already weighted). The
+            displacement term is weighted by ``options.objective_weights()[0]``.
 
     Returns:
         dict with ``theta`` (3,), ``lam`` (m,), ``active`` (3,) int8 (−1 lower,
         +1 upper), ``status`` int32, ``iterations`` (first iteration at which
         the convergence test held, else max_iter), ``kkt`` (scaled residual norm).
     """
-    prob = _Problem(targets, l0, theta0, weights, d12, lb, theta01, lo, hi)
+    w_disp, w_energy = options.objective_weights()
+    if (extra is None) != (w_energy == 0.0):
+        raise ValueError(f"objective {options.objective!r} needs extra={'a function' if w_energy else 'None'}")
+    prob = _Problem(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, w_disp, extra)
     m, n = prob.m, 3 + prob.m
     dtype = jnp.result_type(theta0[0])
     tol = options.tolerance(dtype)
     w_e = list(options.residual_weights) if options.residual_weights is not None else [1.0] * n
     if len(w_e) != n:
         raise ValueError(f"residual_weights must have length {n}")
-    # Residual scales for the convergence test: stationarity ~ 2·max W_S·(m or rad), g ~ l0².
-    s_scale = 1.0 / (2.0 * jnp.maximum(jnp.maximum(weights[0], weights[1]), weights[2]))
+    # Residual scales for the convergence test: stationarity ~ 2·max W_S·(m or rad) for the
+    # displacement, ~ energy weight for E/E_unit (its gradient is O(1) per m or rad); g ~ l0².
+    s_scale = 1.0 / jnp.maximum(2.0 * w_disp * jnp.maximum(jnp.maximum(weights[0], weights[1]), weights[2]), w_energy)
     g_scale = [1.0 / jnp.maximum(v * v, 1e-2) for v in l0]
 
     def release(act, stat):
@@ -252,7 +333,7 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
                 jnp.where(kkt_ok, Status.NOT_MINIMUM, Status.MAX_ITER),
             ),
         ).astype(jnp.int32)
-        f = sum(weights[i] * (th[i] - theta0[i]) ** 2 for i in range(3))
+        f = prob.objective_terms(th)[0]
         if not options.track_iterations:
             it = jnp.full_like(it, -1)
         return dict(
@@ -268,15 +349,20 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
     infeasible = jnp.zeros((), bool)
     for j in range(m):
         infeasible = infeasible | certainly_unreachable(prob, j, options.reach_tol)
-    if options.start not in ("theta0", "height"):
-        raise ValueError(f"SolverOptions.start must be 'theta0' or 'height', got {options.start!r}")
     clipped = [jnp.clip(theta0[i], lo[i], hi[i]) for i in range(3)]
-    starts = [clipped, _height_start(prob, clipped)]
-    if options.start == "height":
-        starts.reverse()
-    out = run(starts[0])
+
+    def start_point(name):
+        if name == "theta0":
+            return clipped
+        if name == "height":
+            return _height_start(prob, clipped)
+        pre = dataclasses.replace(options, objective="displacement", starts=1, start="theta0")
+        th = lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, pre)["theta"]
+        return [th[..., i] for i in range(3)]
+
+    out = run(start_point(options.first_start()))
     if options.starts > 1:
-        alt = run(starts[1])
+        alt = run(start_point(options.fallback_start()))
         take = combine_starts(out["status"], out["kkt"], alt["status"], alt["kkt"])
         out = {k: jnp.where(take if v.ndim == take.ndim else take[..., None], alt[k], v) for k, v in out.items()}
     return out

@@ -65,5 +65,13 @@ def positive(a: np.ndarray, name: str) -> None:
         raise InvalidParameterError(f"{name}: must be > 0, got {a[bad].ravel()[0]!r}")
 
 
+def nonnegative(a: np.ndarray, name: str) -> None:
+    """Raise InvalidParameterError if a finite entry of ``a`` is < 0."""
+    a = np.asarray(a)
+    bad = np.isfinite(a) & (a < 0)
+    if np.any(bad):
+        raise InvalidParameterError(f"{name}: must be ≥ 0, got {a[bad].ravel()[0]!r}")
+
+
 def to_jax(a: np.ndarray, dtype) -> jax.Array:
     return jnp.asarray(np.ascontiguousarray(a), dtype)
