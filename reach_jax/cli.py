@@ -1,4 +1,4 @@
-"""The ``reach-jax`` command: solve, table, bench.
+"""The ``reach-jax`` command: solve, motion, table, bench, and the balance commands.
 
 Bad input ends in a one-line ``reach-jax: error: ...`` on stderr and exit
 status 2; nothing prints a traceback for a user's mistake.
@@ -35,6 +35,44 @@ def _parser() -> argparse.ArgumentParser:
     src = s.add_mutually_exclusive_group(required=True)
     src.add_argument("--target", nargs=3, type=float, metavar=("X", "Y", "Z"), help="reaching point (m)")
     src.add_argument("--targets", type=pathlib.Path, help="CSV with columns x,y,z (m), header optional")
+    _posture_args(s)
+    s.add_argument("--out", type=pathlib.Path, help="write results to this CSV (batch)")
+
+    mo = sub.add_parser("motion", help="the reaching motion to the selected posture (sinusoidal, Fig. 5-6)")
+    mo.add_argument("--target", nargs=3, type=float, metavar=("X", "Y", "Z"), required=True, help="reaching point (m)")
+    _posture_args(mo)
+    mo.add_argument("--duration", type=float, default=2.0, help="requested motion time (s); stretched to speed limits")
+    mo.add_argument("--samples", type=int, default=11, help="time samples printed, ends included (default 11)")
+    mo.add_argument("--plot", type=pathlib.Path, help="save manipulability and pelvis tasks over time (PNG)")
+
+    t = sub.add_parser("table", help="build (or load from cache) the reach table g of eq. 2.3")
+    t.add_argument("--hand", default="right")
+    t.add_argument("--out", type=pathlib.Path, help="also save it to this .npz")
+    t.add_argument("--rebuild", action="store_true", help="ignore the cache")
+    t.add_argument("--json", action="store_true")
+
+    b = sub.add_parser("bench", help="benchmarks (posture, energy, rollout)")
+    b.add_argument("what", choices=["posture", "energy", "rollout"], help="which benchmark")
+    b.add_argument("--rollout-batch", type=int, nargs="+", default=[1, 256, 4096], help="rollout batches")
+    b.add_argument("--duration", type=float, default=0.5, help="rollout horizon, s")
+    b.add_argument("--batch", type=int, nargs="+", default=[1, 1_000, 100_000, 1_000_000])
+    b.add_argument("--full-batch", type=int, nargs="*", default=[1, 1_000])
+    b.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    b.add_argument("--repeat", type=int, default=5)
+    b.add_argument("--slsqp", type=int, default=100, help="targets for the SciPy SLSQP peer (0: skip)")
+    b.add_argument("--naive-batch", type=int, default=100_000, help="batch for the naive jit(vmap) peer (0: skip)")
+    b.add_argument("--energy-targets", type=int, default=1000, help="targets of the energy comparison")
+    b.add_argument("--quick", action="store_true", help="small batches, for CI")
+    b.add_argument("--output", choices=["text", "json"], default="text")
+
+    from reach_jax import _cli_balance
+
+    _cli_balance.add_parsers(sub)
+    return p
+
+
+def _posture_args(s: argparse.ArgumentParser) -> None:
+    """Options shared by ``solve`` and ``motion``."""
     s.add_argument("--mm", type=float, default=0.04, help="desired manipulability √det(JJᵀ) (default 0.04)")
     s.add_argument("--hand", default="right", help="right or left")
     s.add_argument("--orientation", nargs=3, type=float, default=(0.0, 0.0, 0.0), metavar=("RX", "RY", "RZ"),
@@ -45,32 +83,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="W_S of eq. 2.17")  # fmt: skip
     s.add_argument("--table", type=pathlib.Path, help="reach table .npz (default: cached, built on first use)")
     s.add_argument("--json", action="store_true", help="print JSON")
-    s.add_argument("--out", type=pathlib.Path, help="write results to this CSV (batch)")
     s.add_argument("--float64", action="store_true", help="solve in float64")
-
-    t = sub.add_parser("table", help="build (or load from cache) the reach table g of eq. 2.3")
-    t.add_argument("--hand", default="right")
-    t.add_argument("--out", type=pathlib.Path, help="also save it to this .npz")
-    t.add_argument("--rebuild", action="store_true", help="ignore the cache")
-    t.add_argument("--json", action="store_true")
-
-    b = sub.add_parser("bench", help="benchmarks (posture, rollout)")
-    b.add_argument("what", choices=["posture", "rollout"], help="which benchmark")
-    b.add_argument("--rollout-batch", type=int, nargs="+", default=[1, 256, 4096], help="rollout batches")
-    b.add_argument("--duration", type=float, default=0.5, help="rollout horizon, s")
-    b.add_argument("--batch", type=int, nargs="+", default=[1, 1_000, 100_000, 1_000_000])
-    b.add_argument("--full-batch", type=int, nargs="*", default=[1, 1_000])
-    b.add_argument("--dtype", choices=["float32", "float64"], default="float32")
-    b.add_argument("--repeat", type=int, default=5)
-    b.add_argument("--slsqp", type=int, default=100, help="targets for the SciPy SLSQP peer (0: skip)")
-    b.add_argument("--naive-batch", type=int, default=100_000, help="batch for the naive jit(vmap) peer (0: skip)")
-    b.add_argument("--quick", action="store_true", help="small batches, for CI")
-    b.add_argument("--output", choices=["text", "json"], default="text")
-
-    from reach_jax import _cli_balance
-
-    _cli_balance.add_parsers(sub)
-    return p
+    s.add_argument("--objective", choices=["displacement", "energy", "weighted"], default="displacement",
+                   help="minimise pelvis displacement (eq. 2.17), energy (§2.3), or their sum")  # fmt: skip
+    s.add_argument("--payload", type=float, default=0.0, help="obstacle mass in the hand, kg (energy objective)")
+    s.add_argument("--energy-measure", choices=["positive", "signed", "squared"], default="positive",
+                   help="energy measure: positive work (default), signed work (the paper), or ∫τ² dt")  # fmt: skip
+    s.add_argument("--energy-weight", type=float, default=1.0, help="weight of the energy term for 'weighted'")
 
 
 # ----------------------------------------------------------------------------- solve
@@ -109,7 +128,52 @@ def _is_number(s: str) -> bool:
         return False
 
 
-def _solve(args) -> int:
+def _options(args):
+    """SolverOptions from the objective flags (validated)."""
+    from reach_jax.energy import EnergyOptions
+    from reach_jax.solver import SolverOptions
+
+    if not np.isfinite(args.payload) or args.payload < 0:
+        raise CLIError(f"--payload must be a finite mass ≥ 0 kg, got {args.payload}")
+    if args.objective == "displacement" and args.payload:
+        print(
+            "reach-jax: note: --payload only changes the posture with --objective energy or weighted", file=sys.stderr
+        )
+    if args.energy_measure == "signed" and args.objective == "energy":
+        print("reach-jax: note: signed work is the change of potential energy; minimising it lowers the pelvis "
+              "as far as the bounds allow", file=sys.stderr)  # fmt: skip
+    energy = EnergyOptions(measure=args.energy_measure)
+    return SolverOptions(objective=args.objective, energy_weight=args.energy_weight, energy=energy)
+
+
+def _energies(targets, sol, args, robot) -> np.ndarray:
+    """Exact energy (J, or N²·s for "squared") of each selected posture under the chosen measure and payload."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+
+    from reach_jax.posture import energy_term
+
+    opts = dataclasses.replace(_options(args).energy, smoothing=0.0)
+    dt = np.asarray(sol.theta).dtype
+    r = robot.astype(dt)
+    th0 = jnp.asarray([args.theta0[0], math.radians(args.theta0[1]), math.radians(args.theta0[2])], dt)
+    theta = np.where(np.isfinite(sol.theta), sol.theta, 0.0)
+
+    @jax.jit
+    def score(theta, T):
+        def one(t, tg):
+            return energy_term(t, tg[None], th0, jnp.asarray(args.payload, dt), r, (args.hand,), opts)
+
+        return jax.vmap(one)(theta, T) * opts.scale(r)
+
+    e = np.asarray(score(jnp.asarray(theta, dt), jnp.asarray(targets, dt)))
+    return np.where(np.all(np.isfinite(sol.theta), axis=-1), e, np.nan)
+
+
+def _select(args, targets):
+    """Run select_postures in chunks; return (solution as NumPy, robot, elapsed seconds)."""
     import jax
 
     if args.float64:
@@ -118,7 +182,7 @@ def _solve(args) -> int:
 
     rj.robot.check_hand(args.hand)
     robot = rj.drc_hubo()
-    targets = np.array([args.target]) if args.target is not None else _read_targets(args.targets)
+    options = _options(args)
     if args.table is not None:
         if not args.table.exists():
             raise CLIError(f"{args.table}: no such file")
@@ -133,6 +197,8 @@ def _solve(args) -> int:
         orientation=np.deg2rad(args.orientation),
         theta0=np.array([args.theta0[0], math.radians(args.theta0[1]), math.radians(args.theta0[2])]),
         weights=np.array(args.weights),
+        options=options,
+        payload=args.payload,
     )
     n = targets.shape[0]
     parts = []
@@ -151,8 +217,17 @@ def _solve(args) -> int:
             parts.append(jax.tree_util.tree_map(np.asarray, sol))
             bar.advance(chunk.shape[0])
     sol = jax.tree_util.tree_map(lambda *x: np.concatenate(x), *parts)
-    elapsed = time.perf_counter() - t0
-    records = [_record(targets[i], sol, i, args) for i in range(n)]
+    return sol, robot, time.perf_counter() - t0
+
+
+def _solve(args) -> int:
+    import reach_jax as rj
+
+    targets = np.array([args.target]) if args.target is not None else _read_targets(args.targets)
+    sol, robot, elapsed = _select(args, targets)
+    n = targets.shape[0]
+    energy = _energies(targets, sol, args, robot)
+    records = [_record(targets[i], sol, i, args, energy[i]) for i in range(n)]
     if args.out is not None:
         _write_csv(args.out, records)
     if args.json:
@@ -167,7 +242,7 @@ def _solve(args) -> int:
     return 0
 
 
-def _record(target, sol, i, args) -> dict:
+def _record(target, sol, i, args, energy=float("nan")) -> dict:
     import reach_jax as rj
 
     def f(x):
@@ -185,6 +260,10 @@ def _record(target, sol, i, args) -> dict:
         "mm": f(sol.mm[i])[0],
         "hand_error_m": f(sol.hand_error[i])[0],
         "iterations": int(sol.iterations[i]),
+        "objective": args.objective,
+        "payload_kg": args.payload,
+        "energy_measure": args.energy_measure,
+        "energy": None if not np.isfinite(energy) else float(energy),
     }
 
 
@@ -217,7 +296,91 @@ def _pretty(r: dict, robot) -> str:
             "arm joints      " + " ".join(f"{math.degrees(q):+.1f}°" for q in r["q_arm_rad"]),
             f"manipulability  {r['mm']:.4f}   hand position error {r['hand_error_m'] * 1e3:.3f} mm",
         ]
+        if r["energy"] is not None:
+            unit = "N²·s" if r["energy_measure"] == "squared" else "J"
+            trip = "reach and lift back" if r["payload_kg"] else "reach and return"
+            lines.append(
+                f"energy          {r['energy']:.1f} {unit}  ({r['energy_measure']} work, {trip}, "
+                f"payload {r['payload_kg']:g} kg; objective {r['objective']})"
+            )
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- motion
+
+
+def _motion(args) -> int:
+    import reach_jax as rj
+    from reach_jax.motion import MotionOptions, reaching_motions
+
+    if args.samples < 2:
+        raise CLIError(f"--samples must be ≥ 2, got {args.samples}")
+    target = np.array([args.target])
+    sol, robot, _ = _select(args, target)
+    status = rj.Status(int(sol.status[0]))
+    th0 = np.array([args.theta0[0], math.radians(args.theta0[1]), math.radians(args.theta0[2])])
+    opts = MotionOptions(samples=args.samples, duration=args.duration)
+    m = reaching_motions(sol, theta0=th0.astype(np.asarray(sol.theta).dtype), robot=robot, hand=args.hand, options=opts)
+    m = {k: np.asarray(v)[0] for k, v in vars(m).items()}
+
+    def f(x):
+        return [None if not np.isfinite(v) else round(float(v), 6) for v in np.atleast_1d(x)]
+
+    out = {
+        "target_m": [float(v) for v in args.target],
+        "status": status.name,
+        "ok": bool(rj.Status.is_ok(status)),
+        "duration_s": f(m["duration"])[0],
+        "stretched": bool(m["stretched"]),
+        "timeline": [
+            {
+                "t_s": f(m["t"][k])[0],
+                "theta": f(m["theta"][k]),
+                "q_arm_rad": f(m["q_arm"][k]),
+                "mm": f(m["mm"][k])[0],
+                "hand_m": f(m["hand"][k]),
+            }  # fmt: skip
+            for k in range(args.samples)
+        ],
+    }
+    if args.plot is not None and out["ok"]:
+        _plot_motion(args.plot, m)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"target {args.target[0]:+.3f} {args.target[1]:+.3f} {args.target[2]:+.3f} m: {status.name}")
+    if not out["ok"]:
+        return 0
+    note = " (stretched to respect the speed limits)" if out["stretched"] else ""
+    print(f"sinusoidal reaching motion over {out['duration_s']:.2f} s{note}")
+    print("   t (s)   θ1 (m)  θ2 (°)  θ3 (°)     MM    hand x, y, z (m)")
+    for row in out["timeline"]:
+        th, h = row["theta"], row["hand_m"]
+        print(f"  {row['t_s']:6.2f}  {th[0]:+.3f}  {math.degrees(th[1]):+6.1f}  {math.degrees(th[2]):+6.1f}  "
+              f"{row['mm']:.4f}   {h[0]:+.3f} {h[1]:+.3f} {h[2]:+.3f}")  # fmt: skip
+    if args.plot is not None:
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _plot_motion(path: pathlib.Path, m: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    a.plot(m["t"], m["mm"], color="k")
+    a.set_ylabel("manipulability √det(JJᵀ)")
+    a.set_title("Reaching motion (cf. Fig. 6)")
+    b.plot(m["t"], m["theta"][:, 0], label="θ1 height (m)")
+    b.plot(m["t"], m["theta"][:, 1], label="θ2 pitch (rad)")
+    b.plot(m["t"], m["theta"][:, 2], label="θ3 yaw (rad)")
+    b.set_xlabel("t (s)")
+    b.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------- table, bench
@@ -272,6 +435,16 @@ def _bench(args) -> int:
         else:
             print("  " + ", ".join(f"{k} {v}" for k, v in res["env"].items()))
         return 0
+    if args.what == "energy":
+        from reach_jax.bench_energy import bench_energy
+
+        n, grad, repeat = (args.energy_targets, 1000, args.repeat) if not args.quick else (16, 16, 1)
+        res = bench_energy(n=n, dtype=args.dtype, repeat=repeat, grad_batch=grad, log=log)
+        if args.output == "json":
+            print(json.dumps(res, indent=2))
+        else:
+            print("  " + ", ".join(f"{k} {v}" for k, v in res["env"].items()))
+        return 0
     if args.quick:
         args.batch, args.full_batch, args.slsqp, args.naive_batch, args.repeat = [1, 1000], [1], 10, 1000, 2
     res = bench_posture(
@@ -295,8 +468,8 @@ def main(argv=None) -> int:
     try:
         from reach_jax import _cli_balance as cb
 
-        handlers = {"solve": _solve, "table": _table, "bench": _bench, "balance": cb.balance, "tune": cb.tune,
-                    "identify": cb.identify}  # fmt: skip
+        handlers = {"solve": _solve, "motion": _motion, "table": _table, "bench": _bench, "balance": cb.balance,
+                    "tune": cb.tune, "identify": cb.identify}  # fmt: skip
         return handlers[args.cmd](args)
     except ReachJaxError as e:
         print(f"reach-jax: error: {e}", file=sys.stderr)
