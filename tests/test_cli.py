@@ -162,3 +162,67 @@ def test_balance_bad_inputs_exit_2(capsys, argv, msg):
     rc, out, err = _run(capsys, *argv)
     assert rc == 2
     assert msg in err and out == ""
+
+
+# ----------------------------------------------------------------------------- energy objective, motion
+
+
+def test_solve_energy_objective_uses_less_energy(capsys, table_file):
+    """§2.3 from the command line: with a 5 kg payload, the energy-optimal posture costs less (exact measure)."""
+    base = ["solve", "--target", "-0.40", "-0.25", "0.10", "--table", str(table_file), "--payload", "5", "--json"]
+    rc, out, err = _run(capsys, *base)
+    assert rc == 0, err
+    disp = json.loads(out)
+    assert "payload only changes the posture" in err  # a displacement solve ignores the payload, and says so
+    rc, out, err = _run(capsys, *base, "--objective", "energy")
+    assert rc == 0, err
+    en = json.loads(out)
+    assert disp["ok"], disp["status"]
+    # The pelvis solve must succeed; with the coarse test table the arm may miss mm_des by a little
+    # (MM_SHORTFALL), which does not change the energy of the pelvis posture being compared.
+    assert en["status"] in ("CONVERGED", "BOUND_LIMITED", "MM_SHORTFALL"), en["status"]
+    assert en["objective"] == "energy" and en["energy_measure"] == "positive"
+    # The smoothing of the solver's objective (2 J) can cost at most 6 J over the round trip.
+    assert en["energy"] <= disp["energy"] + 6.0
+    assert en["energy"] < 0.9 * disp["energy"]  # and here it saves a lot (the displacement posture squats)
+
+
+def test_solve_bad_payload(capsys, table_file):
+    rc, _, err = _run(capsys, "solve", "--target", "0.3", "-0.3", "0.5", "--payload", "-2", "--table", str(table_file))
+    assert rc == 2 and "--payload" in err
+
+
+def test_motion_json(capsys, table_file, robot):
+    rc, out, err = _run(
+        capsys, "motion", "--target", "-0.40", "-0.25", "0.10", "--table", str(table_file), "--samples", "5", "--json"
+    )
+    assert rc == 0, err
+    rec = json.loads(out)
+    assert rec["ok"] and len(rec["timeline"]) == 5
+    first, last = rec["timeline"][0], rec["timeline"][-1]
+    assert first["t_s"] == 0.0 and math.isclose(last["t_s"], rec["duration_s"], rel_tol=1e-6)
+    assert np.allclose(first["theta"], 0.0, atol=1e-7) and np.allclose(first["q_arm_rad"], 0.0, atol=1e-7)
+    # The motion ends with the hand on the target (forward kinematics of the final sample).
+    assert np.linalg.norm(np.array(last["hand_m"]) - np.array(rec["target_m"])) < 1e-3
+    # Peak pelvis-height speed of the sinusoid respects the default 0.15 m/s limit.
+    dh = abs(last["theta"][0] - first["theta"][0])
+    assert math.pi * dh / (2 * rec["duration_s"]) <= 0.15 + 1e-6
+
+
+def test_motion_bad_samples(capsys, table_file):
+    rc, _, err = _run(capsys, "motion", "--target", "0.3", "-0.3", "0.5", "--samples", "1", "--table", str(table_file))
+    assert rc == 2 and "--samples" in err
+
+
+def test_bench_energy_quick():
+    """Every figure of `reach-jax bench energy --quick` is produced and finite, and the comparison holds."""
+    from reach_jax.bench_energy import bench_energy
+
+    res = bench_energy(n=16, payloads=(5.0,), repeat=1, grad_batch=8, log=lambda *a: None)
+    for r in res["rows"]:
+        assert np.isfinite(r["targets_per_s"]) and r["targets_per_s"] > 0 and 0.5 <= r["valid"] <= 1.0
+    (s,) = res["savings"]
+    assert s["lanes_valid_both"] >= 8
+    assert s["saved_J_median"] > 0 and s["energy_energy_J_median"] < s["energy_displacement_J_median"]
+    assert np.isfinite(s["cost_ratio"]) and s["cost_ratio"] > 0
+    assert all(g["finite"] and g["per_s"] > 0 for g in res["gradient"])
