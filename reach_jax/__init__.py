@@ -3,10 +3,13 @@
 Implements Lee & Oh, "Humanoid Posture Selection for Reaching Motion and a
 Cooperative Balancing Controller" (DRC-Hubo), §2: pelvis height, pitch and
 yaw chosen so the shoulder-to-hand distance gives the arm a desired
-manipulability with the least (weighted) pelvis displacement.
+manipulability with the least (weighted) pelvis displacement or energy (§2.3),
+the reaching motion to it, and exact derivatives of the selected posture.
 """
 
+from reach_jax import energy, implicit, motion
 from reach_jax.arm import ArmIKOptions, arm_ik
+from reach_jax.energy import EnergyOptions, motion_energy, pelvis_torques, posture_energy
 from reach_jax.errors import (
     DtypeError,
     InvalidParameterError,
@@ -17,6 +20,7 @@ from reach_jax.errors import (
 )
 from reach_jax.kinematics import arm_fk, arm_jacobian, pelvis_rotation, shoulder_position, shoulder_transform
 from reach_jax.manipulability import manipulability, manipulability_from_jacobian
+from reach_jax.motion import Motion, MotionOptions, reaching_motion, reaching_motions
 from reach_jax.posture import constraint, kkt_residual, objective
 from reach_jax.robot import ArmChain, HumanoidModel, drc_hubo
 from reach_jax.selection import (
@@ -38,8 +42,11 @@ __all__ = [
     "ArmChain",
     "ArmIKOptions",
     "DtypeError",
+    "EnergyOptions",
     "HumanoidModel",
     "InvalidParameterError",
+    "Motion",
+    "MotionOptions",
     "PostureSolution",
     "ReachJaxError",
     "ReachTable",
@@ -54,13 +61,21 @@ __all__ = [
     "build_table",
     "constraint",
     "drc_hubo",
+    "energy",
+    "implicit",
     "kkt_residual",
     "load_table",
     "lookup_l0",
     "manipulability",
     "manipulability_from_jacobian",
+    "motion",
+    "motion_energy",
     "objective",
     "pelvis_rotation",
+    "pelvis_torques",
+    "posture_energy",
+    "reaching_motion",
+    "reaching_motions",
     "reach_table",
     "save_table",
     "select_posture",

@@ -49,9 +49,14 @@ def bench_energy(
     repeat: int = 3,
     measure: str = "positive",
     grad_batch: int = 1000,
+    plot=None,
     log=print,
 ) -> dict:
-    """Run the comparison; return {"env", "rows", "savings", "gradient"} (JSON-ready)."""
+    """Run the comparison; return {"env", "rows", "savings", "gradient"} (JSON-ready).
+
+    ``plot``: a path to save a scatter of each lane's energy, displacement
+    posture against energy posture, one panel per payload.
+    """
     dt = jnp.dtype(dtype)
     robot = drc_hubo()
     r = robot.astype(dt)
@@ -60,7 +65,7 @@ def bench_energy(
     eopt = EnergyOptions(measure=measure)
     exact = dataclasses.replace(eopt, smoothing=0.0)
     scale = float(exact.scale(r))
-    rows, savings = [], []
+    rows, savings, scatter = [], [], []
 
     for payload in payloads:
 
@@ -108,6 +113,7 @@ def bench_energy(
             cost_ratio=rows[-2]["targets_per_s"] / rows[-1]["targets_per_s"],
         )
         savings.append(entry)
+        scatter.append((payload, e_d, e_e))
         log(f"  saved by the energy posture ({measure} work, payload {payload} kg, {entry['lanes_valid_both']} lanes):"
             f" median {entry['saved_J_median']:.1f} J of {entry['energy_displacement_J_median']:.1f} J"
             f" ({(entry['saved_rel_median'] or 0):.0%}), worst {entry['saved_J_worst']:.2f} J;"
@@ -137,4 +143,29 @@ def bench_energy(
             grad.append(dict(objective=objective, batch=m, compile_s=c, median_s=med, per_s=m / med, finite=finite))
             log(f"  dΘ*/dT ({objective}, solve + implicit jacfwd) batch {m}: compile {c:.1f} s, run "
                 f"{med * 1e3:.1f} ms ({m / med:.3g} targets/s), all finite {finite}")  # fmt: skip
+    if plot is not None:
+        _plot(plot, scatter, measure)
+        log(f"  wrote {plot}")
     return {"env": environment(), "dtype": dtype, "rows": rows, "savings": savings, "gradient": grad}
+
+
+def _plot(path, scatter, measure: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(scatter), figsize=(4.2 * len(scatter), 4), squeeze=False)
+    for ax, (payload, e_d, e_e) in zip(axes[0], scatter):
+        top = float(max(e_d.max(), e_e.max())) * 1.05
+        ax.scatter(e_d, e_e, s=4, alpha=0.5)
+        ax.plot([0, top], [0, top], "k--", lw=0.8, label="equal energy")
+        ax.set_xlabel("displacement-optimal posture (J)")
+        ax.set_ylabel("energy-optimal posture (J)")
+        ax.set_title(f"{measure} work, reach + lift back, {payload:g} kg\nmedian saved {np.median(e_d - e_e):.0f} J")
+        ax.set_xlim(0, top)
+        ax.set_ylim(0, top)
+        ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -62,6 +62,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--slsqp", type=int, default=100, help="targets for the SciPy SLSQP peer (0: skip)")
     b.add_argument("--naive-batch", type=int, default=100_000, help="batch for the naive jit(vmap) peer (0: skip)")
     b.add_argument("--energy-targets", type=int, default=1000, help="targets of the energy comparison")
+    b.add_argument("--plot", type=pathlib.Path, help="energy: save the per-target scatter (PNG)")
     b.add_argument("--quick", action="store_true", help="small batches, for CI")
     b.add_argument("--output", choices=["text", "json"], default="text")
 
@@ -439,7 +440,7 @@ def _bench(args) -> int:
         from reach_jax.bench_energy import bench_energy
 
         n, grad, repeat = (args.energy_targets, 1000, args.repeat) if not args.quick else (16, 16, 1)
-        res = bench_energy(n=n, dtype=args.dtype, repeat=repeat, grad_batch=grad, log=log)
+        res = bench_energy(n=n, dtype=args.dtype, repeat=repeat, grad_batch=grad, plot=args.plot, log=log)
         if args.output == "json":
             print(json.dumps(res, indent=2))
         else:
