@@ -69,13 +69,16 @@ class SolverOptions:
         start: the first start: "theta0" (Θ0 clipped to the bounds),
             "height" (Θ0 with θ1 moved onto the constraint, :func:`_height_start`),
             "displacement" (the displacement-optimal posture, solved first in
-            the same lane: cheap next to an energy solve) or "auto"
-            ("theta0" for the displacement objective, "displacement"
-            otherwise). From Θ0 the energy objective ended on a worse local
-            minimum than the displacement optimum itself for a few lanes in
-            1,000 (up to 16× its energy); from the displacement optimum it
-            descends from there. The fallback start is "height" after
-            "theta0", and "theta0" after the others.
+            the same lane: cheap next to an energy solve) or "auto" (=
+            "theta0"). The fallback start (``starts=2``) is "height" for the
+            displacement objective and "displacement" for the energy ones
+            after "theta0", and "theta0" after the others. For the energy
+            objective the Θ0 start is the one that converges: from the
+            displacement optimum only ~20 % of 64 random reachable lanes gave
+            a valid answer (58/64 from Θ0), because the positive-work height
+            term g·M·|Δθ1| is flat outside its smoothing band and the
+            undamped Newton step overshoots the band, so θ1 cycles against
+            its bound.
         objective: what f of the KKT system minimises (§2.3):
             "displacement", f = Σ W_S,i (θ_i − θ0_i)² (eq. 2.17);
             "energy", f = E/E_unit + energy_reg·(displacement), E the energy
@@ -116,14 +119,14 @@ class SolverOptions:
             raise UnknownNameError(f"SolverOptions.start: {self.start!r} is not one of {STARTS}")
 
     def first_start(self) -> str:
-        """The start "auto" resolves to, or ``start`` itself."""
-        if self.start != "auto":
-            return self.start
-        return "theta0" if self.objective == "displacement" else "displacement"
+        """The start "auto" resolves to ("theta0"), or ``start`` itself."""
+        return "theta0" if self.start == "auto" else self.start
 
     def fallback_start(self) -> str:
-        """The second start: "height" after "theta0", else "theta0"."""
-        return "height" if self.first_start() == "theta0" else "theta0"
+        """The second start: after "theta0", "height" (displacement objective) or "displacement"; else "theta0"."""
+        if self.first_start() != "theta0":
+            return "theta0"
+        return "height" if self.objective == "displacement" else "displacement"
 
     def objective_weights(self) -> tuple[float, float]:
         """(weight of the displacement term, weight of E/E_unit) of f."""
