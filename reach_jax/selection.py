@@ -410,12 +410,15 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
 
     The same rule as the in-lane fallback of ``solve_pelvis_one``, at the cost
     of the failed lanes only. They run in chunks of one fixed size per batch
-    size N (min(N, 4096), the last chunk padded); that program is compiled with
-    the first call of each batch shape, so a second call never compiles.
+    size N (⌈N/8⌉ capped at 4096, the last chunk padded): the first start
+    fails on a few per cent of lanes, so one chunk of N/8 usually holds them
+    all (a chunk of N made a 1,000-lane energy solve cost two full batches,
+    785 ms instead of ~440 ms). That program is compiled with the first call
+    of each batch shape, so a second call never compiles.
     """
     status = np.asarray(sol.status)
     redo = np.nonzero(needs_fallback(status) & (status != Status.NONFINITE_INPUT))[0]
-    chunk = min(status.shape[0], _FALLBACK_CHUNK)
+    chunk = min(-(-status.shape[0] // 8), _FALLBACK_CHUNK)
     other = dataclasses.replace(options, starts=1, start=options.fallback_start())
     key = (chunk, str(args[0].dtype), robot.name, hand, other)
     host = [np.asarray(a) for a in args]  # index on the host: no eager gather/slice programs to compile
