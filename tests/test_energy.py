@@ -316,8 +316,10 @@ def test_positive_work_matches_quadrature(robot, ta, tb, load):
         leg_lift=opt.leg_lift,
     )
     exact = {p: _positive_exact(body, ta, tb, p) for p in ("ramp", "sinusoid")}
-    # Profile independence of the exact integral (s is monotone: substitute s for u).
-    np.testing.assert_allclose(exact["ramp"], exact["sinusoid"], rtol=1e-8, atol=1e-8)
+    # Profile independence of the exact integral (s is monotone: substitute s for u). The tolerance is
+    # that of the oracle: adaptive quad can step over a thin positive sliver of this kinked integrand
+    # (seen: 4.9e-5 J missed by one profile's quad and not the other's).
+    np.testing.assert_allclose(exact["ramp"], exact["sinusoid"], rtol=1e-6, atol=2e-4)
     for p in ("ramp", "sinusoid"):
         e = _energy(ta, tb, v, payload, robot, d12s, profile=p, **kw)
         np.testing.assert_allclose(e, exact[p], rtol=1e-5, atol=2e-4)
