@@ -61,15 +61,20 @@ def _time(fn, args, repeat: int, **static):
 
 
 def _time_eager(fn, repeat: int):
-    """Run seconds per repeat (after one warm-up call) and the output of an eager ``fn()``."""
+    """(run seconds per repeat after one warm-up call, output, warm-up seconds) of an eager ``fn()``.
+
+    The warm-up includes any compilation, so its time is the "first call" figure.
+    """
+    t0 = time.perf_counter()
     jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         out = fn()
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
-    return times, out
+    return times, out, first
 
 
 def _naive_solver(max_iter: int, damping: float):
@@ -177,7 +182,7 @@ def bench_posture(
         c, _, _ = _time(
             _solve_pelvis_batch, (*args, jnp.zeros(n, dt), r), 0, hand="right", options=replace(opts, starts=1)
         )
-        ts, out = _time_eager(lambda a=args: solve_pelvis(*a, robot=r, options=opts), repeat)
+        ts, out, _ = _time_eager(lambda a=args: solve_pelvis(*a, robot=r, options=opts), repeat)
         med = statistics.median(ts)
         ok = float(np.mean(Status.is_ok(out.status)))
         rows.append(Row("solve_pelvis", n, c, med, min(ts), max(ts), n / med, f"ok {ok:.1%}"))

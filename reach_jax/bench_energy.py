@@ -13,33 +13,18 @@ from __future__ import annotations
 
 import dataclasses
 import statistics
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax.bench import _time, environment, reachable_targets
+from reach_jax.bench import _time, _time_eager, environment, reachable_targets
 from reach_jax.energy import EnergyOptions
-from reach_jax.posture import energy_term
+from reach_jax.posture import energies_of_postures
 from reach_jax.robot import drc_hubo
 from reach_jax.selection import solve_pelvis, solve_pelvis_one
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
-
-
-def _eager(fn, repeat):
-    t0 = time.perf_counter()
-    out = fn()
-    jax.block_until_ready(out.theta)
-    first = time.perf_counter() - t0
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        jax.block_until_ready(out.theta)
-        ts.append(time.perf_counter() - t0)
-    return first, ts, out
 
 
 def bench_energy(
@@ -64,22 +49,18 @@ def bench_energy(
     T, l0 = T.astype(dt), l0.astype(dt)
     eopt = EnergyOptions(measure=measure)
     exact = dataclasses.replace(eopt, smoothing=0.0)
-    scale = float(exact.scale(r))
     rows, savings, scatter = [], [], []
 
     for payload in payloads:
 
-        @jax.jit
         def score(theta, payload=payload):
-            def one(t, tg):
-                return energy_term(t, tg[None], jnp.zeros(3, dt), jnp.asarray(payload, dt), r, ("right",), exact)
-
-            return jax.vmap(one)(theta, jnp.asarray(T)) * scale
+            zero = jnp.zeros(3, dt)
+            return energies_of_postures(theta, jnp.asarray(T), zero, jnp.asarray(payload, dt), r, "right", exact)
 
         sols = {}
         for objective in ("displacement", "energy"):
             opts = SolverOptions(objective=objective, energy=eopt)
-            first, ts, sol = _eager(
+            ts, sol, first = _time_eager(
                 lambda o=opts, p=payload: solve_pelvis(T, l0, robot=robot, options=o, payload=p), repeat
             )
             med = statistics.median(ts)

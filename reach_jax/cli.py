@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import math
 import pathlib
@@ -147,29 +148,28 @@ def _options(args):
     return SolverOptions(objective=args.objective, energy_weight=args.energy_weight, energy=energy)
 
 
+def _theta0(args) -> np.ndarray:
+    """Θ0 from ``--theta0 H PITCH YAW`` (m, degrees, degrees), in m and radians."""
+    return np.array([args.theta0[0], math.radians(args.theta0[1]), math.radians(args.theta0[2])])
+
+
 def _energies(targets, sol, args, robot) -> np.ndarray:
     """Exact energy (J, or N²·s for "squared") of each selected posture under the chosen measure and payload."""
     import dataclasses
 
-    import jax
     import jax.numpy as jnp
 
-    from reach_jax.posture import energy_term
+    from reach_jax.posture import energies_of_postures
 
     opts = dataclasses.replace(_options(args).energy, smoothing=0.0)
     dt = np.asarray(sol.theta).dtype
-    r = robot.astype(dt)
-    th0 = jnp.asarray([args.theta0[0], math.radians(args.theta0[1]), math.radians(args.theta0[2])], dt)
     theta = np.where(np.isfinite(sol.theta), sol.theta, 0.0)
-
-    @jax.jit
-    def score(theta, T):
-        def one(t, tg):
-            return energy_term(t, tg[None], th0, jnp.asarray(args.payload, dt), r, (args.hand,), opts)
-
-        return jax.vmap(one)(theta, T) * opts.scale(r)
-
-    e = np.asarray(score(jnp.asarray(theta, dt), jnp.asarray(targets, dt)))
+    to = functools.partial(jnp.asarray, dtype=dt)
+    e = np.asarray(
+        energies_of_postures(
+            to(theta), to(targets), to(_theta0(args)), to(args.payload), robot.astype(dt), args.hand, opts
+        )
+    )
     return np.where(np.all(np.isfinite(sol.theta), axis=-1), e, np.nan)
 
 
@@ -196,7 +196,7 @@ def _select(args, targets):
         hand=args.hand,
         table=table,
         orientation=np.deg2rad(args.orientation),
-        theta0=np.array([args.theta0[0], math.radians(args.theta0[1]), math.radians(args.theta0[2])]),
+        theta0=_theta0(args),
         weights=np.array(args.weights),
         options=options,
         payload=args.payload,
@@ -319,7 +319,7 @@ def _motion(args) -> int:
     target = np.array([args.target])
     sol, robot, _ = _select(args, target)
     status = rj.Status(int(sol.status[0]))
-    th0 = np.array([args.theta0[0], math.radians(args.theta0[1]), math.radians(args.theta0[2])])
+    th0 = _theta0(args)
     opts = MotionOptions(samples=args.samples, duration=args.duration)
     m = reaching_motions(sol, theta0=th0.astype(np.asarray(sol.theta).dtype), robot=robot, hand=args.hand, options=opts)
     m = {k: np.asarray(v)[0] for k, v in vars(m).items()}

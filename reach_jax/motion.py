@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from reach_jax import validate as V
+from reach_jax.energy import time_scaling
 from reach_jax.errors import InvalidParameterError, ShapeError
 from reach_jax.kinematics import arm_fk, pelvis_rotation, shoulder_position
 from reach_jax.manipulability import manipulability
@@ -123,8 +124,8 @@ def reaching_motion(
     limits = jnp.asarray(options.speed_limits(), dt)
     T = motion_duration(delta, limits, options.duration)
     u = jnp.linspace(0.0, 1.0, options.samples, dtype=dt)
-    s = 0.5 * (1.0 - jnp.cos(math.pi * u))
-    ds = 0.5 * math.pi * jnp.sin(math.pi * u) / T
+    s, ds = time_scaling(u, "sinusoid")
+    ds = ds / T
     x = x0[None, :] + s[:, None] * delta[None, :]
     xd = ds[:, None] * delta[None, :]
     arm = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dt), robot.arm_for(hand))

@@ -19,6 +19,8 @@ arithmetic; the array functions below them are the readable public forms.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -114,11 +116,29 @@ def kkt_residual(
     return jnp.concatenate([stat, g[None]])
 
 
-def energy_term(theta, targets, theta0, payload, robot: HumanoidModel, hands, energy_options) -> jax.Array:
-    """E_T/E_unit (dimensionless) of posture Θ (3,) reaching ``targets`` (m, 3) from Θ0 (§2.3, eq. 2.13–2.15)."""
+def energy_of_posture(theta, targets, theta0, payload, robot: HumanoidModel, hands, energy_options) -> jax.Array:
+    """E_T (J, or N²·s for "squared") of posture Θ (3,) reaching ``targets`` (m, 3) from Θ0 (§2.3, eq. 2.13–2.15)."""
     d12s = jnp.stack([robot.d12_signed(h) for h in hands]).astype(theta.dtype)
-    e = _energy.posture_energy(theta, targets, theta0, payload, robot, d12s, energy_options)
+    return _energy.posture_energy(theta, targets, theta0, payload, robot, d12s, energy_options)
+
+
+def energy_term(theta, targets, theta0, payload, robot: HumanoidModel, hands, energy_options) -> jax.Array:
+    """E_T/E_unit (dimensionless): :func:`energy_of_posture` in the solver's unit (:meth:`EnergyOptions.scale`)."""
+    e = energy_of_posture(theta, targets, theta0, payload, robot, hands, energy_options)
     return e / energy_options.scale(robot)
+
+
+@functools.partial(jax.jit, static_argnames=("hand", "energy_options"))
+def energies_of_postures(thetas, targets, theta0, payload, robot: HumanoidModel, hand, energy_options) -> jax.Array:
+    """(N,) :func:`energy_of_posture` of postures ``thetas`` (N, 3) reaching ``targets`` (N, 3), one hand each.
+
+    ``theta0`` (3,) and ``payload`` (kg) are shared by all lanes.
+    """
+
+    def one(theta, target):
+        return energy_of_posture(theta, target[None], theta0, payload, robot, (hand,), energy_options)
+
+    return jax.vmap(one)(thetas, targets)
 
 
 def total_objective(

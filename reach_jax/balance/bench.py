@@ -71,7 +71,7 @@ def bench_rollout(batches=(1, 256, 4096), duration: float = 0.5, repeat: int = 3
         t0 = time.perf_counter()
         jax.block_until_ready(rollout.rollout(sim, ctrl, scs, duration))  # compiles this shape, then runs it once
         t_first = time.perf_counter() - t0
-        times, _ = _time_eager(lambda scs=scs: rollout.rollout(sim, ctrl, scs, duration), repeat)
+        times, _, _ = _time_eager(lambda scs=scs: rollout.rollout(sim, ctrl, scs, duration), repeat)
         med = float(np.median(times))
         t_compile = max(t_first - med, 0.0)  # the first call's compile: first call minus a median run
         row = {"batch": b, "chunk": lanes, "steps": steps, "compile_s": t_compile, "run_s_median": med,
