@@ -9,6 +9,7 @@ the reaching motion to it, and exact derivatives of the selected posture.
 
 from reach_jax import energy, implicit, motion
 from reach_jax.arm import ArmIKOptions, arm_ik
+from reach_jax.cache import cache_dir, enable_compilation_cache
 from reach_jax.energy import EnergyOptions, motion_energy, pelvis_torques, posture_energy
 from reach_jax.errors import (
     DtypeError,
@@ -59,8 +60,10 @@ __all__ = [
     "arm_ik",
     "arm_jacobian",
     "build_table",
+    "cache_dir",
     "constraint",
     "drc_hubo",
+    "enable_compilation_cache",
     "energy",
     "implicit",
     "kkt_residual",

@@ -40,12 +40,9 @@ def add_parsers(sub) -> None:
 
 def _setup():
     """Persistent XLA compilation cache next to the reach tables: a second CLI call skips the ~1 min compile."""
-    import jax
+    from reach_jax.cache import enable_compilation_cache
 
-    from reach_jax.table import cache_dir
-
-    jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+    enable_compilation_cache()
 
 
 def _controller(args, sim):

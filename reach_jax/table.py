@@ -18,13 +18,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
-import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from reach_jax.arm import ArmIKOptions, best_of_seeds
+from reach_jax.cache import cache_dir
 from reach_jax.errors import TableError
 from reach_jax.kinematics import rot_xyz
 from reach_jax.robot import Hand, HumanoidModel, check_hand
@@ -136,12 +136,6 @@ def build_table(
         hand=hand,
         robot_key=robot.fingerprint(),
     )
-
-
-def cache_dir() -> pathlib.Path:
-    """Where reach tables are cached: ``$REACH_JAX_CACHE`` or ``~/.cache/reach_jax``."""
-    root = os.environ.get("REACH_JAX_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "reach_jax")
-    return pathlib.Path(root)
 
 
 def _cache_key(robot: HumanoidModel, hand: str, distances, angles) -> str:
