@@ -1,4 +1,4 @@
-"""Disturbance scenarios as batched data (paper §3, §4.2): push, collision, lift, release.
+"""Disturbance scenarios as batched data (paper §3.3, §4): push, collision, lift, release.
 
 A :class:`Scenario` is a pytree of arrays; the force at the hand at time t is
 a closed-form function of it (:func:`hand_force`), so a batch of scenarios is a
