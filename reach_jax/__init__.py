@@ -22,7 +22,7 @@ from reach_jax.errors import (
 from reach_jax.kinematics import arm_fk, arm_jacobian, pelvis_rotation, shoulder_position, shoulder_transform
 from reach_jax.manipulability import manipulability, manipulability_from_jacobian
 from reach_jax.motion import Motion, MotionOptions, reaching_motion, reaching_motions
-from reach_jax.posture import constraint, kkt_residual, objective
+from reach_jax.posture import constraint, energies_of_postures, energy_of_posture, kkt_residual, objective
 from reach_jax.robot import ArmChain, HumanoidModel, drc_hubo
 from reach_jax.selection import (
     PostureSolution,
@@ -64,7 +64,9 @@ __all__ = [
     "constraint",
     "drc_hubo",
     "enable_compilation_cache",
+    "energies_of_postures",
     "energy",
+    "energy_of_posture",
     "implicit",
     "kkt_residual",
     "load_table",
