@@ -38,13 +38,6 @@ def add_parsers(sub) -> None:
     i.add_argument("--json", action="store_true", help="print JSON")
 
 
-def _setup():
-    """Persistent XLA compilation cache next to the reach tables: a second CLI call skips the ~1 min compile."""
-    from reach_jax.cache import enable_compilation_cache
-
-    enable_compilation_cache()
-
-
 def _controller(args, sim):
     from reach_jax.balance import tune as T
     from reach_jax.errors import UnknownNameError
@@ -63,7 +56,6 @@ def _controller(args, sim):
 
 
 def balance(args) -> int:
-    _setup()
     import dataclasses
 
     import numpy as np
@@ -123,7 +115,6 @@ def _plot_balance(traj, sim, path, title) -> None:
 
 
 def tune(args) -> int:
-    _setup()
     import jax
 
     from reach_jax.balance import model, scenario
@@ -163,7 +154,6 @@ def tune(args) -> int:
 
 
 def identify(args) -> int:
-    _setup()
     from reach_jax.balance import model, plant, sysid
 
     sim = model.make_sim()

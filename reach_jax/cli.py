@@ -466,6 +466,10 @@ def _bench(args) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if args.cmd != "bench":  # bench measures compile times: it must compile, not load
+        from reach_jax.cache import enable_compilation_cache
+
+        enable_compilation_cache()  # a second call skips the compile (~25 s solve, ~1 min balance)
     try:
         from reach_jax import _cli_balance as cb
 
