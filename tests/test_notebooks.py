@@ -7,13 +7,19 @@ can run on different xdist workers (``--dist loadfile`` keeps each file on one w
 
 import base64
 import json
+import pathlib
+import sys
+import tempfile
 
 import nbformat
 import pytest
 from _notebooks import EXPECTED, ROOT, execute, paths
 
 ALL = paths(("0",))
-FORBIDDEN = ("/work/", "/root/", "/home/", "/tmp/", "site-packages", "\\Users\\")
+# Paths of whatever machine runs the test (never hard-coded), and the usual giveaway of an installed package.
+FORBIDDEN = tuple(
+    p for p in {str(pathlib.Path.home()), tempfile.gettempdir(), sys.prefix, str(ROOT), "site-packages"} if len(p) > 1
+)
 
 
 def _id(p):
