@@ -50,13 +50,20 @@ def test_committed_notebook_is_executed_in_order_without_errors(path):
     assert nb.metadata.get("kernelspec", {}).get("name") == "python3"
 
 
+def _text_data(out):
+    """An output's text representations (images are base64, where any short string can occur by chance)."""
+    return {k: v for k, v in out.get("data", {}).items() if not k.startswith("image/")}
+
+
 @pytest.mark.parametrize("path", ALL, ids=_id)
 def test_committed_notebook_is_small_and_has_no_machine_paths(path):
     assert path.stat().st_size < execute.MAX_BYTES, f"{path.name}: {path.stat().st_size / 1e6:.2f} MB"
     nb = nbformat.read(path, as_version=4)
     for c in nb.cells:
-        text = json.dumps(c.get("outputs", [])) if c.cell_type == "code" else ""
-        text += c.source
+        outputs = [
+            {k: v for k, v in out.items() if k != "data"} | {"data": _text_data(out)} for out in c.get("outputs", [])
+        ]
+        text = json.dumps(outputs, ensure_ascii=False) + c.source
         for bad in FORBIDDEN:
             assert bad not in text, f"{path.name}: a machine path ({bad!r}) in a cell"
 
