@@ -18,3 +18,9 @@ def paths(prefixes):
     missing = [s for s in EXPECTED if s.startswith(tuple(prefixes)) and s not in found]
     assert not missing, f"notebooks missing: {missing}"
     return [found[s] for s in EXPECTED if s.startswith(tuple(prefixes))]
+
+
+def run_quick(path):
+    """Run ``path`` top to bottom at its CI size; raises CellExecutionError on the first failing cell."""
+    nb = execute.execute(path, quick=True)
+    assert all(c.get("execution_count") for c in nb.cells if c.cell_type == "code")

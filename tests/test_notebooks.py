@@ -13,7 +13,7 @@ import tempfile
 
 import nbformat
 import pytest
-from _notebooks import EXPECTED, ROOT, execute, paths
+from _notebooks import EXPECTED, ROOT, execute, paths, run_quick
 
 ALL = paths(("0",))
 # Paths of whatever machine runs the test (never hard-coded), and the usual giveaway of an installed package.
@@ -33,8 +33,7 @@ def test_every_expected_notebook_exists():
 @pytest.mark.slow
 @pytest.mark.parametrize("path", paths(("01", "02", "03")), ids=_id)
 def test_runs_top_to_bottom_quick(path):
-    nb = execute.execute(path, quick=True)  # raises CellExecutionError on the first failing cell
-    assert all(c.get("execution_count") for c in nb.cells if c.cell_type == "code")
+    run_quick(path)
 
 
 @pytest.mark.parametrize("path", ALL, ids=_id)
