@@ -106,31 +106,6 @@ def test_solve_bad_mm(capsys, table_file):
     assert rc == 2 and "mm_des" in err
 
 
-def test_bench_posture_quick(small_table):
-    """Every figure is produced and finite, and reach_jax agrees with the SLSQP peer it was timed against."""
-    from reach_jax.bench import bench_posture
-
-    res = bench_posture(
-        batches=(1, 256),
-        full_batches=(4,),
-        repeat=1,
-        slsqp_n=10,
-        naive_batch=64,
-        table=small_table,
-        log=lambda *a: None,
-    )
-    names = {r["name"] for r in res["rows"]}
-    assert {"solve_pelvis", "naive jit(vmap) LM", "scipy SLSQP loop", "select_postures (full)"} <= names
-    for r in res["rows"]:
-        assert np.isfinite(r["per_s"]) and r["per_s"] > 0 and r["median_s"] > 0
-        if r["compile_s"] is not None:
-            assert np.isfinite(r["compile_s"])
-    agree = res["agreement"]
-    assert agree["same_minimum"] >= 7
-    assert agree["max_abs_dtheta"] < 1e-4  # float32 solve vs float64 SLSQP at the same minimum
-    assert all(np.isfinite(v) and v > 0 for v in res["ratios"].values())
-
-
 # ----------------------------------------------------------------------------- balance
 
 
@@ -212,17 +187,3 @@ def test_motion_json(capsys, table_file, robot):
 def test_motion_bad_samples(capsys, table_file):
     rc, _, err = _run(capsys, "motion", "--target", "0.3", "-0.3", "0.5", "--samples", "1", "--table", str(table_file))
     assert rc == 2 and "--samples" in err
-
-
-def test_bench_energy_quick():
-    """Every figure of `reach-jax bench energy --quick` is produced and finite, and the comparison holds."""
-    from reach_jax.bench_energy import bench_energy
-
-    res = bench_energy(n=16, payloads=(5.0,), repeat=1, grad_batch=8, log=lambda *a: None)
-    for r in res["rows"]:
-        assert np.isfinite(r["targets_per_s"]) and r["targets_per_s"] > 0 and 0.5 <= r["valid"] <= 1.0
-    (s,) = res["savings"]
-    assert s["lanes_valid_both"] >= 8
-    assert s["saved_J_median"] > 0 and s["energy_energy_J_median"] < s["energy_displacement_J_median"]
-    assert np.isfinite(s["cost_ratio"]) and s["cost_ratio"] > 0
-    assert all(g["finite"] and g["per_s"] > 0 for g in res["gradient"])

@@ -18,7 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax.bench import _time, _time_eager, environment, reachable_targets
+from reach_jax.bench.targets import reachable_targets
+from reach_jax.bench.timing import environment, fmt_row, row_from_times, time_compiled, time_eager
 from reach_jax.energy import EnergyOptions
 from reach_jax.posture import energies_of_postures
 from reach_jax.robot import drc_hubo
@@ -34,10 +35,11 @@ def bench_energy(
     repeat: int = 3,
     measure: str = "positive",
     grad_batch: int = 1000,
+    grad_objectives=("displacement", "energy"),
     plot=None,
     log=print,
 ) -> dict:
-    """Run the comparison; return {"env", "rows", "savings", "gradient"} (JSON-ready).
+    """Run the comparison; return {"env", "dtype", "rows", "savings"} (JSON-ready; the dΘ*/dT figures are rows too).
 
     ``plot``: a path to save a scatter of each lane's energy, displacement
     posture against energy posture, one panel per payload.
@@ -60,16 +62,15 @@ def bench_energy(
         sols = {}
         for objective in ("displacement", "energy"):
             opts = SolverOptions(objective=objective, energy=eopt)
-            ts, sol, first = _time_eager(
+            ts, sol, first = time_eager(
                 lambda o=opts, p=payload: solve_pelvis(T, l0, robot=robot, options=o, payload=p), repeat
             )
             med = statistics.median(ts)
             ok = float(np.mean(Status.is_ok(sol.status)))
-            row = dict(objective=objective, payload_kg=payload, batch=n, first_call_s=first, median_s=med,
-                       min_s=min(ts), max_s=max(ts), targets_per_s=n / med, valid=ok)  # fmt: skip
+            row = row_from_times(f"solve_pelvis, {objective} objective, {payload:g} kg", n, max(first - med, 0.0),
+                                 ts, group="energy", note=f"ok {ok:.1%}")  # fmt: skip
             rows.append(row)
-            log(f"  {objective:12s} payload {payload:3.1f} kg  batch {n}: first call {first:6.1f} s, "
-                f"run {med * 1e3:8.1f} ms  ({n / med:9.3g} targets/s), valid {ok:.1%}")  # fmt: skip
+            log(fmt_row(row))
             sols[objective] = sol
         both = Status.is_ok(sols["displacement"].status) & Status.is_ok(sols["energy"].status)
         e_d = np.asarray(score(sols["displacement"].theta))[both]
@@ -91,7 +92,7 @@ def bench_energy(
             saved_rel_worst=float(np.min(rel[big])) if big.any() else None,
             lanes_energy_higher=int(worse.sum()),
             tolerance_J=tol,
-            cost_ratio=rows[-2]["targets_per_s"] / rows[-1]["targets_per_s"],
+            cost_ratio=rows[-2].per_s / rows[-1].per_s,
         )
         savings.append(entry)
         scatter.append((payload, e_d, e_e))
@@ -106,7 +107,7 @@ def bench_energy(
         m = min(grad_batch, n)
         args = (jnp.asarray(T[:m]), jnp.asarray(l0[:m]))
         grad = []
-        for objective in ("displacement", "energy"):
+        for objective in grad_objectives:
             opts = SolverOptions(objective=objective, energy=eopt)
 
             @jax.jit
@@ -118,16 +119,17 @@ def bench_energy(
 
                 return jax.vmap(one)(Ts, ls)
 
-            c, ts, out = _time(jac, args, repeat)
+            c, ts, out = time_compiled(jac, args, repeat)
             med = statistics.median(ts)
             finite = bool(np.all(np.isfinite(np.asarray(out))))
-            grad.append(dict(objective=objective, batch=m, compile_s=c, median_s=med, per_s=m / med, finite=finite))
-            log(f"  dΘ*/dT ({objective}, solve + implicit jacfwd) batch {m}: compile {c:.1f} s, run "
-                f"{med * 1e3:.1f} ms ({m / med:.3g} targets/s), all finite {finite}")  # fmt: skip
+            ok = "all finite" if finite else "NOT all finite"
+            grad.append(row_from_times(f"dΘ*/dT ({objective}), jacfwd", m, c, ts, group="energy", note=ok))
+            log(fmt_row(grad[-1]))
     if plot is not None:
         _plot(plot, scatter, measure)
         log(f"  wrote {plot}")
-    return {"env": environment(), "dtype": dtype, "rows": rows, "savings": savings, "gradient": grad}
+    rows = [dataclasses.asdict(x) for x in rows + (grad or [])]
+    return {"env": environment(), "dtype": dtype, "rows": rows, "savings": savings}
 
 
 def _plot(path, scatter, measure: str) -> None:

@@ -1,0 +1,291 @@
+"""``reach-jax bench posture`` and ``bench full``: the pelvis solve and the full posture, with peers.
+
+On the same feasible targets (:func:`~reach_jax.bench.targets.reachable_targets`)
+and in the same process:
+
+* ``solve_pelvis`` (the public entry point: one start for every lane, the
+  fallback start on the failed lanes only) over batch sizes, for the scaling
+  figure; and the paper's single start with 8 iterations at the largest batch;
+* the peers of :mod:`reach_jax.bench.peers`, each timed on its own batches and
+  checked for agreement with reach_jax on the targets it was timed on:
+  a SciPy SLSQP loop, SciPy ``least_squares`` on the KKT system, optimistix's
+  LM vmapped, a naive jit(vmap) LM, and brute-force sampling at several grid
+  densities (its accuracy against its cost);
+* the floor (:mod:`reach_jax.bench.floor`): flops and bytes of the single-start
+  program against the device's measured matmul and copy ceilings.
+
+``bench full`` times :func:`reach_jax.select_postures` (table lookup + pelvis
++ 7-DOF arm IK + manipulability check) the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import replace
+
+import jax.numpy as jnp
+import numpy as np
+
+from reach_jax.bench import peers as P
+from reach_jax.bench.targets import reachable_targets
+from reach_jax.bench.timing import Row, environment, fmt_row, row_from_times, time_compiled, time_eager, time_host
+from reach_jax.robot import drc_hubo
+from reach_jax.selection import _select_batch, _solve_pelvis_batch, solve_pelvis
+from reach_jax.solver import SolverOptions
+from reach_jax.status import Status
+
+FAST = SolverOptions(starts=1, max_iter=8)
+"""The paper's single start from Θ0 with a shorter budget: faster, fewer lanes converge."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PeerPlan:
+    """How large each peer's run is (0 or () skips it).
+
+    The SciPy loops cost the same per target at any batch, so they run once;
+    the JAX peers run at several batches for the scaling plot.
+    """
+
+    slsqp: int = 100
+    least_squares: int = 100
+    optimistix: tuple[int, ...] = (1, 1_000, 10_000)
+    naive: tuple[int, ...] = (1, 1_000, 100_000)
+    brute_batch: int = 10_000
+    brute_densities: tuple[int, ...] = (16, 64, 256)
+
+    @classmethod
+    def quick(cls) -> PeerPlan:
+        return cls(slsqp=8, least_squares=8, optimistix=(64,), naive=(64,), brute_batch=64, brute_densities=(16, 32))
+
+
+def _args(T, l0, n, dt):
+    return (jnp.asarray(T[:n], dt), jnp.asarray(l0[:n], dt), jnp.zeros((n, 3), dt), jnp.ones((n, 3), dt))
+
+
+def bench_posture(
+    batches=(1, 1_000, 100_000, 1_000_000),
+    dtype: str = "float32",
+    repeat: int = 5,
+    plan: PeerPlan = PeerPlan(),
+    floor: bool = True,
+    quick_floor: bool = False,
+    log=print,
+) -> dict:
+    """The reduced solve and its peers; return {"env", "dtype", "rows", "ratios", "agreement", "floor"}.
+
+    Agreement is measured on the targets each peer was timed on, against
+    reach_jax's answers for the same targets (from the largest batch's run).
+    """
+    dt = jnp.dtype(dtype)
+    robot = drc_hubo()
+    r = robot.astype(dt)
+    opts = SolverOptions()
+    rows: list[Row] = []
+    peer_n = max((plan.slsqp, plan.least_squares, *plan.optimistix, *plan.naive, plan.brute_batch, 0))
+    big = max((*batches, peer_n))
+    T_all, l0_all = reachable_targets(robot, big, seed=1)
+
+    def add(row: Row) -> Row:
+        row.group = row.group or "posture"
+        rows.append(row)
+        log(fmt_row(row))
+        return row
+
+    ref = None  # reach_jax's answer on the first `big` targets
+    for n in batches:
+        args = _args(T_all, l0_all, n, dt)
+        c, _, _ = time_compiled(_solve_pelvis_batch, (*args, jnp.zeros(n, dt), r), 0, hand="right",
+                                options=replace(opts, starts=1))  # fmt: skip
+        ts, out, _ = time_eager(lambda a=args: solve_pelvis(*a, robot=r, options=opts), repeat)
+        ok = float(np.mean(Status.is_ok(out.status)))
+        add(row_from_times("solve_pelvis", n, c, ts, note=f"ok {ok:.1%}"))
+        if ref is None or n > ref[0]:
+            ref = (n, out)
+    if ref[0] < peer_n:  # the peers need reach_jax's answers on all of their targets
+        ref = (peer_n, solve_pelvis(*_args(T_all, l0_all, peer_n, dt), robot=r, options=opts))
+    ref_theta = np.asarray(ref[1].theta, np.float64)
+    ref_ok = np.asarray(Status.is_ok(ref[1].status))
+    ref_interior = np.asarray(ref[1].status) == Status.CONVERGED
+
+    n = max(batches)
+    fast_args = (*_args(T_all, l0_all, n, dt), jnp.zeros(n, dt), r)
+    c, ts, out = time_compiled(_solve_pelvis_batch, fast_args, repeat, hand="right", options=FAST)
+    ok = float(np.mean(Status.is_ok(out.status)))
+    fast_row = add(row_from_times("solve_pelvis 1 start/8 it", n, c, ts, note=f"ok {ok:.1%}"))
+
+    agreement = {}
+    th0 = np.zeros(3)
+    w = np.ones(3)
+
+    lo, hi = np.asarray(robot.theta_min, np.float64), np.asarray(robot.theta_max, np.float64)
+
+    def in_bounds(theta):
+        theta = np.asarray(theta, np.float64)
+        return np.all(np.isfinite(theta) & (theta >= lo - 1e-6) & (theta <= hi + 1e-6), axis=1)
+
+    def agree(name, m, theta, ok_peer, interior_only=False, tol=1e-3):
+        """Agreement on the m targets timed; unbounded peers against reach_jax's interior (CONVERGED) lanes."""
+        mine_ok = (ref_interior if interior_only else ref_ok)[:m]
+        theta = np.asarray(theta, np.float64)
+        a = P.agreement(ref_theta[:m], mine_ok, theta, np.asarray(ok_peer, bool), th0, w, tol=tol)
+        agreement[name] = a
+        log(f"    agreement ({m} targets): {_fmt_agree(a)}")
+
+    if plan.slsqp:
+        m = plan.slsqp
+        ts, theta = time_host(lambda: P.slsqp_loop(T_all[:m], l0_all[:m], robot))
+        add(row_from_times("scipy SLSQP loop", m, None, ts, note="float64, bounds", peer=True))
+        agree("scipy SLSQP loop", m, theta, np.ones(m, bool))
+    if plan.least_squares:
+        m = plan.least_squares
+        ts, (theta, _, okp) = time_host(lambda: P.least_squares_loop(T_all[:m], l0_all[:m], robot))
+        add(row_from_times("scipy least_squares (KKT)", m, None, ts, note="float64, LM, no bounds", peer=True))
+        agree("scipy least_squares (KKT)", m, theta, okp, interior_only=True)
+    if plan.optimistix:
+        if not P.has_optimistix():
+            log("    optimistix not installed (pip install 'reach_jax[bench]'): peer skipped")
+        else:
+            tol = 1e-8 if dt == jnp.float64 else 1e-6  # as tight as the dtype allows, like reach_jax's own test
+            fn = P.optimistix_lm(max_iter=256, rtol=tol, atol=tol)
+            for m in plan.optimistix:
+                c, ts, (theta, okp) = time_compiled(fn, (*_args(T_all, l0_all, m, dt), r), repeat)
+                add(row_from_times("optimistix LM, vmapped", m, c, ts, note="same residual, no bounds", peer=True))
+            agree("optimistix LM, vmapped", m, theta, okp, interior_only=True)
+    if plan.naive:
+        fn = P.naive_lm(opts.max_iter, opts.damping)
+        for m in plan.naive:
+            c, ts, theta = time_compiled(fn, (*_args(T_all, l0_all, m, dt), r), repeat)
+            add(row_from_times("naive jit(vmap) LM", m, c, ts, note="jacfwd, jnp.linalg.solve, no bounds", peer=True))
+        agree("naive jit(vmap) LM", m, theta, in_bounds(theta), interior_only=True)
+    brute = []
+    if plan.brute_batch and plan.brute_densities:
+        m = plan.brute_batch
+        for k in plan.brute_densities:
+            fn = P.brute_force(r, k, k)
+            c, ts, (theta, okp) = time_compiled(fn, _args(T_all, l0_all, m, dt), repeat)
+            d2, d3 = P.brute_force_spacing(robot, k, k)
+            name = f"brute force {k}x{k}"
+            add(row_from_times(name, m, c, ts, note=f"grid {np.rad2deg(d2):.2g}°×{np.rad2deg(d3):.2g}°", peer=True))
+            agree(name, m, theta, okp, tol=3 * max(d2, d3))
+            a = agreement[name]
+            brute.append((k, rows[-1].per_s, a))
+        matched = _matched_brute(brute, agreement.get("scipy SLSQP loop"), fast_row.per_s)
+        if matched:
+            agreement["brute force at matched accuracy"] = matched
+            log(f"    brute force at reach_jax's accuracy: {matched['note']}")
+
+    ratios = _ratios(rows)
+    for k, v in ratios.items():
+        log(f"  ratio {k}: {v:,.1f}x")
+    fl = None
+    if floor:
+        fl = posture_floor(fast_args, FAST, fast_row.median_s, n, dt, quick=quick_floor, log=log)
+    return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(x) for x in rows], "ratios": ratios,
+            "agreement": agreement, "floor": fl}  # fmt: skip
+
+
+def _fmt_agree(a: dict) -> str:
+    s = f"{a['same_minimum']}/{a['both_ok']} lanes valid for both at the same minimum"
+    if a.get("max_abs_dtheta") is not None:
+        s += f", |Δθ| median {a['median_abs_dtheta']:.2e}, max {a['max_abs_dtheta']:.2e}"
+    if a["ok_only_reach_jax"] or a["ok_only_peer"]:
+        s += f"; valid for reach_jax only {a['ok_only_reach_jax']}, for the peer only {a['ok_only_peer']}"
+    mine, peer = a["other_minimum_reach_jax_lower"], a["other_minimum_peer_lower"]
+    if mine or peer:
+        s += f"; at other minima: reach_jax lower on {mine}, the peer on {peer}"
+    return s
+
+
+def _matched_brute(brute, slsqp_agree, fast_per_s):
+    """Extrapolate the brute-force grid to a given accuracy (error ∝ spacing, cost ∝ k²).
+
+    Two accuracies: reach_jax's own (its max |Δθ| against float64 SLSQP at the
+    same minimum), and 1e-3 rad (0.06°), coarser than any joint encoder matters.
+    """
+    pts = [(k, per_s, a["median_abs_dtheta"]) for k, per_s, a in brute if a.get("median_abs_dtheta")]
+    if not pts:
+        return None
+    k, per_s, err = pts[-1]
+    out = {"from_grid": k, "median_abs_dtheta_at_grid": err}
+    goals = {"1e-3 rad": 1e-3}
+    if slsqp_agree and slsqp_agree.get("max_abs_dtheta") is not None:
+        goals["reach_jax's accuracy"] = max(slsqp_agree["max_abs_dtheta"], 1e-7)
+    notes = []
+    for label, acc in goals.items():
+        k_match = k * err / acc
+        per_s_match = per_s * (k / k_match) ** 2
+        out[label] = {"accuracy_rad": acc, "k": float(k_match), "targets_per_s": float(per_s_match),
+                      "reach_jax_single_start_over_it": fast_per_s / per_s_match}  # fmt: skip
+        notes.append(f"{label} ({acc:.1e} rad): ~{k_match:,.0f}² points, ~{per_s_match:.3g} targets/s, "
+                     f"{fast_per_s / per_s_match:.3g}× slower than reach_jax's single start")  # fmt: skip
+    out["note"] = f"extrapolated from {k}² (median error {err:.2e}, error ∝ spacing): " + "; ".join(notes)
+    return out
+
+
+def _ratios(rows: list[Row]) -> dict:
+    """reach_jax's throughput over each peer's: reach_jax (the default) at its largest batch, the peer at its best
+    batch; and the single start over the SLSQP loop (the goal of issue 7)."""
+    mine = {}
+    for nm in ("solve_pelvis",):
+        cand = [x for x in rows if x.name == nm]
+        if cand:
+            mine[nm] = max(cand, key=lambda x: x.batch)
+    out = {}
+    for peer in sorted({x.name for x in rows if x.peer}):
+        best = max((x for x in rows if x.name == peer), key=lambda x: x.per_s)
+        for m in mine.values():
+            out[f"{m.name}@{m.batch} / {peer}@{best.batch}"] = m.per_s / best.per_s
+    fast = [x for x in rows if x.name == "solve_pelvis 1 start/8 it"]
+    slsqp = [x for x in rows if x.name == "scipy SLSQP loop"]
+    if fast and slsqp:
+        out[f"{fast[0].name}@{fast[0].batch} / {slsqp[0].name}@{slsqp[0].batch}"] = fast[0].per_s / slsqp[0].per_s
+    return out
+
+
+def posture_floor(args, options, measured_s, n, dt, quick=False, log=print):
+    """Flops and bytes of the single-start batched solve against the device's ceilings (issue 7, part 4)."""
+    from reach_jax.bench import floor as F
+
+    count = F.count_ops(lambda *a: _solve_pelvis_batch(*a, hand="right", options=options), *args)
+    ceil = F.device_ceilings(str(jnp.dtype(dt)), quick=quick)
+    res = F.floor(count, ceil, measured_s, n)
+    log(F.fmt_floor(f"solve_pelvis 1 start/{options.max_iter} it @{n:,}", res))
+    return {"count": dataclasses.asdict(count), "ceilings": ceil, **res}
+
+
+# ----------------------------------------------------------------------------- full posture
+
+
+def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, table=None, floor: bool = True,
+               quick_floor: bool = False, log=print) -> dict:  # fmt: skip
+    """``select_postures`` (table lookup + pelvis + 7-DOF arm IK + manipulability) per batch size."""
+    from reach_jax.arm import ArmIKOptions
+    from reach_jax.table import reach_table
+
+    dt = jnp.dtype(dtype)
+    robot = drc_hubo()
+    r = robot.astype(dt)
+    tab = (table if table is not None else reach_table(robot, "right")).astype(dt)
+    T_all, _ = reachable_targets(robot, max(batches), seed=1)
+    rows, last = [], None
+    static = dict(hand="right", options=SolverOptions(), ik_options=ArmIKOptions(), mm_rtol=0.02)
+    for n in batches:
+        fargs = (jnp.asarray(T_all[:n], dt), jnp.full((n,), 0.04, dt), jnp.zeros((n, 3), dt),
+                 jnp.zeros((n, 3), dt), jnp.ones((n, 3), dt), jnp.zeros(n, dt), r, tab)  # fmt: skip
+        c, ts, out = time_compiled(_select_batch, fargs, repeat, **static)
+        ok = np.asarray(Status.is_ok(out.status))
+        err = np.asarray(out.hand_error)[ok]
+        note = f"ok {ok.mean():.1%}, max hand error {err.max() * 1e3:.2g} mm" if ok.any() else "ok 0%"
+        rows.append(row_from_times("select_postures (full)", n, c, ts, note=note, group="full"))
+        log(fmt_row(rows[-1]))
+        last = (fargs, rows[-1], n)
+    fl = None
+    if floor:
+        from reach_jax.bench import floor as F
+
+        fargs, row, n = last
+        count = F.count_ops(lambda *a: _select_batch(*a, **static), *fargs)
+        ceil = F.device_ceilings(str(dt), quick=quick_floor)
+        fl = {"count": dataclasses.asdict(count), "ceilings": ceil, **F.floor(count, ceil, row.median_s, n)}
+        log(F.fmt_floor(f"select_postures @{n:,}", fl))
+    return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(x) for x in rows], "floor": fl}
