@@ -19,6 +19,7 @@ from jax import lax
 
 from reach_jax import linalg
 from reach_jax.kinematics import arm_fk, arm_jacobian, rot_x, rot_y
+from reach_jax.linalg import full_precision
 from reach_jax.manipulability import log_manipulability_reg, manipulability_from_jacobian
 from reach_jax.robot import ArmChain
 
@@ -49,6 +50,7 @@ class ArmIKOptions:
     ascend: bool = True
 
 
+@full_precision
 def pose_error(q: jax.Array, p_target: jax.Array, R_target: jax.Array, arm: ArmChain) -> jax.Array:
     """(6,) error [p_t − p; ½ Σ_i r_i × r_t,i] of the palm pose in the shoulder frame (m, rad)."""
     p, R = arm_fk(q, arm)
@@ -56,6 +58,7 @@ def pose_error(q: jax.Array, p_target: jax.Array, R_target: jax.Array, arm: ArmC
     return jnp.concatenate([p_target - p, e_rot])
 
 
+@full_precision
 def _dls(J, e, damping):
     """Jᵀ (J Jᵀ + λ² I)⁻¹ e and the operator x ↦ Jᵀ (J Jᵀ + λ² I)⁻¹ J x, unrolled 6×6."""
     rows = [J[i] for i in range(6)]
@@ -70,6 +73,7 @@ def _dls(J, e, damping):
     return apply(e), lambda x: apply(J @ x)
 
 
+@full_precision
 def arm_ik(
     p_target: jax.Array,
     R_target: jax.Array,
@@ -109,6 +113,7 @@ def arm_ik(
     return q, reached, mm, e
 
 
+@full_precision
 def reach_rotation(u: jax.Array) -> jax.Array:
     """(3, 3) rotation R_y(a) R_x(b) that maps the arm's rest direction −z onto the unit vector ``u``.
 
@@ -120,6 +125,7 @@ def reach_rotation(u: jax.Array) -> jax.Array:
     return rot_y(a) @ rot_x(b)
 
 
+@full_precision
 def seed_configs(q_table: jax.Array, u: jax.Array) -> jax.Array:
     """(S, 7) IK seeds for a target in direction ``u`` from the table's best rest-direction posture.
 
@@ -133,6 +139,7 @@ def seed_configs(q_table: jax.Array, u: jax.Array) -> jax.Array:
     return jnp.stack([q_table, pointed])
 
 
+@full_precision
 def best_of_seeds(p_target, R_target, seeds, arm, options: ArmIKOptions = ArmIKOptions()):
     """Run :func:`arm_ik` from each seed (S, 7) and keep the reached result of highest MM.
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import functools
 import json
 import math
@@ -52,20 +53,33 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--rebuild", action="store_true", help="ignore the cache")
     t.add_argument("--json", action="store_true")
 
-    b = sub.add_parser("bench", help="benchmarks (posture, energy, rollout)")
-    b.add_argument("what", choices=["posture", "energy", "rollout"], help="which benchmark")
-    b.add_argument("--rollout-batch", type=int, nargs="+", default=[1, 256, 4096], help="rollout batches")
-    b.add_argument("--duration", type=float, default=0.5, help="rollout horizon, s")
-    b.add_argument("--batch", type=int, nargs="+", default=[1, 1_000, 100_000, 1_000_000])
-    b.add_argument("--full-batch", type=int, nargs="*", default=[1, 1_000])
+    b = sub.add_parser("bench", help="benchmarks: posture, full, table, rollout, tune, energy, all",
+                       description="Compile and run time apart, median [min–max] of --repeat calls, peers side by "
+                                   "side. Figures and how they were taken: benchmarks/RESULTS.md.")  # fmt: skip
+    b.add_argument("what", choices=["posture", "full", "table", "rollout", "tune", "energy", "all"])
+    b.add_argument("--batch", type=int, nargs="+", help="batch sizes (posture, full, rollout); default per benchmark")
     b.add_argument("--dtype", choices=["float32", "float64"], default="float32")
-    b.add_argument("--repeat", type=int, default=5)
-    b.add_argument("--slsqp", type=int, default=100, help="targets for the SciPy SLSQP peer (0: skip)")
-    b.add_argument("--naive-batch", type=int, default=100_000, help="batch for the naive jit(vmap) peer (0: skip)")
-    b.add_argument("--energy-targets", type=int, default=1000, help="targets of the energy comparison")
-    b.add_argument("--plot", type=pathlib.Path, help="energy: save the per-target scatter (PNG)")
-    b.add_argument("--quick", action="store_true", help="small batches, for CI")
-    b.add_argument("--output", choices=["text", "json"], default="text")
+    b.add_argument("--device", choices=["cpu", "gpu"], help="run on this JAX backend (default: JAX's default)")
+    b.add_argument("--repeat", type=int, help="timed calls per figure (default 5 posture/full, 3 others)")
+    b.add_argument("--output", choices=["text", "json"], default="text", help="json: the results on stdout")
+    b.add_argument("--save", type=pathlib.Path, help="also write the JSON results to this file")
+    b.add_argument("--plot", type=pathlib.Path, help="save throughput vs batch (PNG); energy: the per-target scatter")
+    b.add_argument("--quick", action="store_true", help="CI sizes: every figure, small and fast; checked, not quoted")
+    g = b.add_argument_group("peers (posture)")
+    g.add_argument("--slsqp", type=int, help="targets for the SciPy SLSQP loop (0: skip; default 100)")
+    g.add_argument("--least-squares", type=int, help="targets for the SciPy least_squares loop (0: skip; default 100)")
+    g.add_argument("--optimistix-batch", type=int, nargs="*", help="batches for optimistix's LM (none: skip)")
+    g.add_argument("--naive-batch", type=int, nargs="*", help="batches for the naive jit(vmap) LM (none: skip)")
+    g.add_argument("--brute-batch", type=int, help="targets for brute-force sampling (0: skip; default 10000)")
+    g.add_argument("--brute-density", type=int, nargs="*", help="grid points per pelvis angle (default 16 64 256)")
+    g.add_argument("--no-floor", action="store_true", help="skip the flop/byte floor")
+    g = b.add_argument_group("rollout, tune, energy")
+    g.add_argument("--duration", type=float, help="rollout / tuning horizon, s (default 0.5 / 1)")
+    g.add_argument("--chunk", type=int, help="rollout: lanes per compiled call (default: 256 on CPU, all on GPU)")
+    g.add_argument("--steps", type=int, help="tune: adam steps (default 20)")
+    g.add_argument("--train", type=int, help="tune: training scenarios (default 6)")
+    g.add_argument("--energy-targets", type=int, help="energy: targets (default 1000)")
+    b.add_argument("--rollout-batch", type=int, nargs="+", help=argparse.SUPPRESS)  # old name of --batch for rollout
 
     from reach_jax import _cli_balance
 
@@ -155,7 +169,6 @@ def _theta0(args) -> np.ndarray:
 
 def _energies(targets, sol, args, robot) -> np.ndarray:
     """Exact energy (J, or N²·s for "squared") of each selected posture under the chosen measure and payload."""
-    import dataclasses
 
     import jax.numpy as jnp
 
@@ -420,48 +433,92 @@ def _table(args) -> int:
 def _bench(args) -> int:
     import jax
 
+    if args.device == "cpu":
+        jax.config.update("jax_platforms", "cpu")  # before any backend starts: the GPU stays untouched
+    elif args.device == "gpu":
+        try:
+            jax.devices("gpu")
+        except RuntimeError as e:
+            raise CLIError(f"--device gpu: JAX finds no GPU here ({e})") from None
+        if jax.default_backend() != "gpu":
+            raise CLIError(f"--device gpu: JAX's default backend is {jax.default_backend()!r}, not the GPU")
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    from reach_jax.bench import bench_posture
+    from reach_jax.bench import suite
 
     log = print if args.output == "text" else (lambda *a: print(*a, file=sys.stderr))
-    if args.what == "rollout":
-        from reach_jax.balance.bench import bench_rollout
-
-        if args.quick:
-            args.rollout_batch, args.duration, args.repeat = [1, 4], 0.1, 1
-        res = bench_rollout(tuple(args.rollout_batch), duration=args.duration, repeat=args.repeat, log=log)
-        if args.output == "json":
-            print(json.dumps(res, indent=2))
-        else:
-            print("  " + ", ".join(f"{k} {v}" for k, v in res["env"].items()))
-        return 0
-    if args.what == "energy":
-        from reach_jax.bench_energy import bench_energy
-
-        n, grad, repeat = (args.energy_targets, 1000, args.repeat) if not args.quick else (16, 16, 1)
-        res = bench_energy(n=n, dtype=args.dtype, repeat=repeat, grad_batch=grad, plot=args.plot, log=log)
-        if args.output == "json":
-            print(json.dumps(res, indent=2))
-        else:
-            print("  " + ", ".join(f"{k} {v}" for k, v in res["env"].items()))
-        return 0
-    if args.quick:
-        args.batch, args.full_batch, args.slsqp, args.naive_batch, args.repeat = [1, 1000], [1], 10, 1000, 2
-    res = bench_posture(
-        batches=tuple(args.batch),
-        full_batches=tuple(args.full_batch),
-        dtype=args.dtype,
-        repeat=args.repeat,
-        slsqp_n=args.slsqp,
-        naive_batch=args.naive_batch,
-        log=log,
-    )
+    for name in ("repeat", "slsqp", "least_squares", "brute_batch", "steps", "train", "energy_targets", "chunk"):
+        v = getattr(args, name)
+        if v is not None and v < (1 if name in ("repeat", "steps", "train", "energy_targets", "chunk") else 0):
+            raise CLIError(f"--{name.replace('_', '-')} {v}: too small")
+    if any(b < 1 for b in (args.batch or []) + (args.rollout_batch or [])):
+        raise CLIError("--batch: batch sizes must be positive")
+    if args.duration is not None and not args.duration > 0:
+        raise CLIError(f"--duration {args.duration}: must be positive")
+    whats = suite.BENCHMARKS if args.what == "all" else (args.what,)
+    results = {}
+    for what in whats:
+        if len(whats) > 1:
+            log(f"== bench {what}{' (quick)' if args.quick else ''}")
+        results[what] = suite.run(what, quick=args.quick, dtype=args.dtype, repeat=args.repeat,
+                                  batches=_batches_for(what, args), log=log, **_bench_kw(what, args))  # fmt: skip
+        if args.output == "text":
+            env = results[what]["env"]
+            log("  " + ", ".join(f"{k} {env[k]}" for k in ("device", "jax", "mujoco", "date") if k in env))
+    problems = [p for what, r in results.items() for p in suite.check(what, r)]
+    out = {"command": "reach-jax " + " ".join(sys.argv[1:]) if sys.argv[1:] else None, "results": results,
+           "problems": problems}  # fmt: skip
+    if args.plot is not None and args.what != "energy":
+        suite.plot_scaling({"": results}, args.plot)
+        log(f"wrote {args.plot}")
+    if args.save is not None:
+        args.save.write_text(json.dumps(out, indent=2))
+        log(f"wrote {args.save}")
     if args.output == "json":
-        print(json.dumps(res, indent=2))
-    else:
-        print("  " + ", ".join(f"{k} {v}" for k, v in res["env"].items()))
-    return 0
+        print(json.dumps(out, indent=2))
+    for p in problems:
+        print(f"reach-jax bench: check failed: {p}", file=sys.stderr)
+    return 1 if problems else 0
+
+
+def _batches_for(what: str, args):
+    if what == "rollout" and args.rollout_batch:
+        return tuple(args.rollout_batch)
+    return tuple(args.batch) if args.batch and what in ("posture", "full", "rollout") else None
+
+
+def _bench_kw(what: str, args) -> dict:
+    """The benchmark-specific options the user gave (None: the benchmark's default)."""
+    kw = {}
+    if what == "posture":
+        from reach_jax.bench.posture import PeerPlan
+
+        plan = PeerPlan.quick() if args.quick else PeerPlan()
+        over = {"slsqp": args.slsqp, "least_squares": args.least_squares, "brute_batch": args.brute_batch,
+                "optimistix": _tuple(args.optimistix_batch), "naive": _tuple(args.naive_batch),
+                "brute_densities": _tuple(args.brute_density)}  # fmt: skip
+        kw["plan"] = dataclasses.replace(plan, **{k: v for k, v in over.items() if v is not None})
+    if what in ("posture", "full"):
+        kw["floor"] = not args.no_floor
+    if what == "rollout":
+        if args.duration is not None:
+            kw["duration"] = args.duration
+        if args.chunk is not None:
+            kw["chunk"] = args.chunk
+    if what == "tune":
+        for k in ("duration", "steps", "train"):
+            if getattr(args, k) is not None:
+                kw[k] = getattr(args, k)
+    if what == "energy":
+        if args.energy_targets is not None:
+            kw["n"] = args.energy_targets
+        if args.plot is not None:
+            kw["plot"] = args.plot
+    return kw
+
+
+def _tuple(x):
+    return None if x is None else tuple(x)
 
 
 def main(argv=None) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from reach_jax.linalg import full_precision
 from reach_jax.robot import ArmChain, Hand, HumanoidModel
 
 
@@ -33,17 +34,20 @@ def rot_z(a: jax.Array) -> jax.Array:
     return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
 
 
+@full_precision
 def rot_xyz(rpy: jax.Array) -> jax.Array:
     """(3, 3) rotation R_x(r) R_y(p) R_z(y) for ``rpy`` = (r, p, y) radians (hand orientation)."""
     return rot_x(rpy[0]) @ rot_y(rpy[1]) @ rot_z(rpy[2])
 
 
+@full_precision
 def axis_angle(axis: jax.Array, q: jax.Array) -> jax.Array:
     """(3, 3) rotation by ``q`` radians about the unit ``axis`` (3,) (Rodrigues)."""
     k = jnp.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]], dtype=q.dtype)
     return jnp.eye(3, dtype=q.dtype) + jnp.sin(q) * k + (1.0 - jnp.cos(q)) * (k @ k)
 
 
+@full_precision
 def shoulder_position(theta: jax.Array, robot: HumanoidModel, hand: Hand = "right") -> jax.Array:
     """Shoulder position P^O (metres) of eq. 2.6.1–2.6.3, closed form.
 
@@ -63,11 +67,13 @@ def shoulder_position(theta: jax.Array, robot: HumanoidModel, hand: Hand = "righ
     return jnp.stack([px, py, pz], axis=-1)
 
 
+@full_precision
 def pelvis_rotation(theta: jax.Array) -> jax.Array:
     """(3, 3) torso orientation R_y(θ2) R_z(θ3) of eq. 2.4 (world from torso)."""
     return rot_y(theta[1]) @ rot_z(theta[2])
 
 
+@full_precision
 def shoulder_transform(theta: jax.Array, robot: HumanoidModel, hand: Hand = "right") -> jax.Array:
     """(4, 4) T_world_shoulder by the transform chain of eq. 2.4.
 
@@ -93,6 +99,7 @@ def shoulder_transform(theta: jax.Array, robot: HumanoidModel, hand: Hand = "rig
     )
 
 
+@full_precision
 def arm_frames(q: jax.Array, arm: ArmChain) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """Joint positions and axes of the arm, and the palm pose, in the shoulder frame.
 
@@ -118,12 +125,14 @@ def arm_frames(q: jax.Array, arm: ArmChain) -> tuple[jax.Array, jax.Array, jax.A
     return jnp.stack(ps), jnp.stack(as_), p, R
 
 
+@full_precision
 def arm_fk(q: jax.Array, arm: ArmChain) -> tuple[jax.Array, jax.Array]:
     """Palm position (3,) in metres and orientation (3, 3) in the shoulder frame for joints ``q`` (7,)."""
     _, _, p, R = arm_frames(q, arm)
     return p, R
 
 
+@full_precision
 def arm_jacobian(q: jax.Array, arm: ArmChain) -> jax.Array:
     """(6, 7) geometric Jacobian of the palm in the shoulder frame.
 

@@ -27,6 +27,9 @@ here: use ``jax.vmap`` or nested lists.
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -159,3 +162,22 @@ def sincos(x):
     s = y * _horner(y2, _SIN64 if wide else _SIN32)
     c = _horner(y2, _COS64 if wide else _COS32)
     return s, sign_c * c
+
+
+def full_precision(fn):
+    """Trace ``fn`` with every matmul at full float32 precision (``jax.default_matmul_precision("highest")``).
+
+    On GPUs, JAX's default float32 matmul may run as TF32 or bf16 passes (about
+    3 significant digits), which the arm IK's convergence test (1e-4 m) and the
+    reach table cannot tolerate: on an H100, ``select_postures`` validated 51 %
+    of 1,000 targets where the CPU validated 84 %. A matmul traced inside
+    ``fn`` records the precision in its equation, so the setting holds under any
+    outer ``jit``/``vmap``/``grad``. CPUs compute float32 matmuls in full anyway.
+    """
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision("highest"):
+            return fn(*args, **kwargs)
+
+    return wrapped

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 
 from reach_jax import linalg
 from reach_jax.kinematics import arm_jacobian
+from reach_jax.linalg import full_precision
 from reach_jax.robot import ArmChain
 
 
@@ -15,6 +16,7 @@ def _floor(dtype) -> float:
     return 1e-18 if jnp.finfo(dtype).bits == 32 else 1e-150
 
 
+@full_precision
 def manipulability_from_jacobian(J: jax.Array) -> jax.Array:
     """√det(J Jᵀ) for a (6, n) Jacobian (eq. 2.1); units m³ for the arm (3 linear rows).
 
@@ -32,11 +34,13 @@ def manipulability_from_jacobian(J: jax.Array) -> jax.Array:
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, det, 1.0)), 0.0)
 
 
+@full_precision
 def manipulability(q: jax.Array, arm: ArmChain) -> jax.Array:
     """MM_a of eq. 2.1 at arm joints ``q`` (7,) radians; scalar."""
     return manipulability_from_jacobian(arm_jacobian(q, arm))
 
 
+@full_precision
 def log_manipulability_reg(q: jax.Array, arm: ArmChain, eps: float = 1e-3) -> jax.Array:
     """½ log det(J Jᵀ + eps² I): smooth everywhere, used as the ascent objective near singularities."""
     J = arm_jacobian(q, arm)

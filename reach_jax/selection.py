@@ -21,6 +21,7 @@ from reach_jax.arm import ArmIKOptions, best_of_seeds, reach_rotation, seed_conf
 from reach_jax.errors import ShapeError
 from reach_jax.implicit import attach
 from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
+from reach_jax.linalg import full_precision
 from reach_jax.posture import energy_term, total_objective
 from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
 from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis, needs_fallback
@@ -136,6 +137,7 @@ def _pelvis(
 _SAFE_TARGET = (0.3, -0.3, 0.6)
 
 
+@full_precision
 def solve_pelvis_one(
     target: jax.Array,
     l0: jax.Array,
@@ -183,6 +185,7 @@ def solve_pelvis_one(
     )
 
 
+@full_precision
 def _arm(target, theta, rpy, l0, table: ReachTable, robot: HumanoidModel, hand: str, ik: ArmIKOptions):
     """Arm IK at the selected pelvis posture, in the torso frame. Returns (q, reached, mm, pos_err)."""
     P = shoulder_position(theta, robot, hand)
@@ -203,6 +206,7 @@ def _arm_status(status, mm_ok, reached, mm, mm_des, mm_rtol):
     return jnp.where(mm_ok, status, Status.MM_TOO_HIGH).astype(jnp.int32)
 
 
+@full_precision
 def select_posture(
     target: jax.Array,
     mm_des: jax.Array,
@@ -268,6 +272,7 @@ def select_posture(
     )
 
 
+@full_precision
 def select_posture_two_hands(
     targets: jax.Array,
     mm_des: jax.Array,
@@ -399,10 +404,23 @@ def solve_pelvis(
     to = functools.partial(V.to_jax, dtype=dtype)
     args = [to(t), to(l0a), to(th0), to(w), to(_payload(payload, n))]
     options = options or SolverOptions()
+    if options.starts == 1 or not host_fallback():
+        return _solve_pelvis_batch(*args, robot, hand, options)
     sol = _solve_pelvis_batch(*args, robot, hand, dataclasses.replace(options, starts=1))
-    if options.starts > 1:
-        sol = _fallback_start(sol, args, robot, hand, options)
-    return sol
+    return _fallback_start(sol, args, robot, hand, options)
+
+
+def host_fallback() -> bool:
+    """Whether :func:`solve_pelvis` runs its second start on the failed lanes only (host-side), or in every lane.
+
+    On the CPU, compacting the few per cent of failed lanes on the host and
+    re-running only them is cheaper than a second start in every lane (1.30e6
+    against 6.3e5–7.0e5 targets/s at 1e6 lanes, 2 cores). On an accelerator the
+    round trip costs more than the arithmetic (H100, 1e7 lanes: 1.9 s with the
+    host fallback, against ~4 ms for one start), so both starts run in every
+    lane, in one program (the same rule, ``combine_starts``, picks the answer).
+    """
+    return jax.default_backend() == "cpu"
 
 
 def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOptions) -> PostureSolution:

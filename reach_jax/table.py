@@ -27,6 +27,7 @@ from reach_jax.arm import ArmIKOptions, best_of_seeds
 from reach_jax.cache import cache_dir
 from reach_jax.errors import TableError
 from reach_jax.kinematics import rot_xyz
+from reach_jax.linalg import full_precision
 from reach_jax.robot import Hand, HumanoidModel, check_hand
 
 TABLE_VERSION = 1
@@ -78,6 +79,7 @@ class ReachTable:
         )
 
 
+@full_precision
 def _rest_seeds(l: jax.Array, arm) -> jax.Array:
     """(4, 7) seeds for a hand at distance ``l`` straight below the shoulder (elbow by the law of cosines)."""
     a = jnp.linalg.norm(arm.offsets[3])
@@ -89,6 +91,7 @@ def _rest_seeds(l: jax.Array, arm) -> jax.Array:
     return jnp.stack([base, base.at[2].set(1.2), base.at[2].set(-1.2), base.at[4].set(1.0).at[6].set(-1.0)])
 
 
+@full_precision
 def table_cell(rpy: jax.Array, l: jax.Array, arm, options: ArmIKOptions = ArmIKOptions(n_iter=70, n_polish=15)):
     """Best (mm, q) for one grid cell: hand at (0, 0, −l), orientation ``rot_xyz(rpy)``."""
     p = jnp.stack([jnp.zeros_like(l), jnp.zeros_like(l), -l])

@@ -321,7 +321,7 @@ def _count_eqn(eqn, env, t: _Tally):
         else:
             t.add(max(branches, key=_Tally.key))
     elif name == "scan":
-        nc = p["num_consts"]
+        nc = p.get("num_consts", 0)  # absent in some jax versions: then no constant is propagated
         t.add(_count(p["jaxpr"], ins[:nc]), p["length"])
     elif name == "while":
         _count_while(eqn, ins, t)

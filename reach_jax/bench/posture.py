@@ -30,7 +30,7 @@ from reach_jax.bench import peers as P
 from reach_jax.bench.targets import reachable_targets
 from reach_jax.bench.timing import Row, environment, fmt_row, row_from_times, time_compiled, time_eager, time_host
 from reach_jax.robot import drc_hubo
-from reach_jax.selection import _select_batch, _solve_pelvis_batch, solve_pelvis
+from reach_jax.selection import _select_batch, _solve_pelvis_batch, host_fallback, solve_pelvis
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
 
@@ -94,8 +94,8 @@ def bench_posture(
     ref = None  # reach_jax's answer on the first `big` targets
     for n in batches:
         args = _args(T_all, l0_all, n, dt)
-        c, _, _ = time_compiled(_solve_pelvis_batch, (*args, jnp.zeros(n, dt), r), 0, hand="right",
-                                options=replace(opts, starts=1))  # fmt: skip
+        first = replace(opts, starts=1) if host_fallback() else opts  # the program solve_pelvis runs first
+        c, _, _ = time_compiled(_solve_pelvis_batch, (*args, jnp.zeros(n, dt), r), 0, hand="right", options=first)
         ts, out, _ = time_eager(lambda a=args: solve_pelvis(*a, robot=r, options=opts), repeat)
         ok = float(np.mean(Status.is_ok(out.status)))
         add(row_from_times("solve_pelvis", n, c, ts, note=f"ok {ok:.1%}"))
@@ -112,6 +112,10 @@ def bench_posture(
     c, ts, out = time_compiled(_solve_pelvis_batch, fast_args, repeat, hand="right", options=FAST)
     ok = float(np.mean(Status.is_ok(out.status)))
     fast_row = add(row_from_times("solve_pelvis 1 start/8 it", n, c, ts, note=f"ok {ok:.1%}"))
+    # The default options' jitted core alone: both starts in every lane, no eager checks or host transfers.
+    c, ts, out = time_compiled(_solve_pelvis_batch, fast_args, repeat, hand="right", options=opts)
+    ok = float(np.mean(Status.is_ok(out.status)))
+    add(row_from_times("jitted core, 2 starts in-lane", n, c, ts, note=f"ok {ok:.1%}, no eager boundary"))
 
     agreement = {}
     th0 = np.zeros(3)
@@ -133,11 +137,13 @@ def bench_posture(
 
     if plan.slsqp:
         m = plan.slsqp
+        P.slsqp_loop(T_all[:1], l0_all[:1], robot)  # warm-up: imports and SciPy's first-call set-up
         ts, theta = time_host(lambda: P.slsqp_loop(T_all[:m], l0_all[:m], robot))
         add(row_from_times("scipy SLSQP loop", m, None, ts, note="float64, bounds", peer=True))
         agree("scipy SLSQP loop", m, theta, np.ones(m, bool))
     if plan.least_squares:
         m = plan.least_squares
+        P.least_squares_loop(T_all[:1], l0_all[:1], robot)  # warm-up
         ts, (theta, _, okp) = time_host(lambda: P.least_squares_loop(T_all[:m], l0_all[:m], robot))
         add(row_from_times("scipy least_squares (KKT)", m, None, ts, note="float64, LM, no bounds", peer=True))
         agree("scipy least_squares (KKT)", m, theta, okp, interior_only=True)
@@ -176,10 +182,14 @@ def bench_posture(
 
     ratios = _ratios(rows)
     for k, v in ratios.items():
-        log(f"  ratio {k}: {v:,.1f}x")
+        log(f"  ratio {k}: {v:,.3g}x")
     fl = None
     if floor:
-        fl = posture_floor(fast_args, FAST, fast_row.median_s, n, dt, quick=quick_floor, log=log)
+        try:
+            fl = posture_floor(fast_args, FAST, fast_row.median_s, n, dt, quick=quick_floor, log=log)
+        except Exception as e:  # noqa: BLE001 - the floor must not cost the figures above; check() reports it
+            fl = {"error": f"{type(e).__name__}: {e}"}
+            log(f"    floor not computed: {fl['error']}")
     return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(x) for x in rows], "ratios": ratios,
             "agreement": agreement, "floor": fl}  # fmt: skip
 
@@ -284,8 +294,12 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
         from reach_jax.bench import floor as F
 
         fargs, row, n = last
-        count = F.count_ops(lambda *a: _select_batch(*a, **static), *fargs)
-        ceil = F.device_ceilings(str(dt), quick=quick_floor)
-        fl = {"count": dataclasses.asdict(count), "ceilings": ceil, **F.floor(count, ceil, row.median_s, n)}
-        log(F.fmt_floor(f"select_postures @{n:,}", fl))
+        try:
+            count = F.count_ops(lambda *a: _select_batch(*a, **static), *fargs)
+            ceil = F.device_ceilings(str(dt), quick=quick_floor)
+            fl = {"count": dataclasses.asdict(count), "ceilings": ceil, **F.floor(count, ceil, row.median_s, n)}
+            log(F.fmt_floor(f"select_postures @{n:,}", fl))
+        except Exception as e:  # noqa: BLE001 - as in bench_posture
+            fl = {"error": f"{type(e).__name__}: {e}"}
+            log(f"    floor not computed: {fl['error']}")
     return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(x) for x in rows], "floor": fl}

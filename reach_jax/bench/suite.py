@@ -104,9 +104,12 @@ def check(what: str, res: dict) -> list[str]:
                 bad.append(f"posture: {peer}: only {a['same_minimum']}/{a['both_ok']} lanes at reach_jax's minimum")
             elif a["max_abs_dtheta"] is not None and a["max_abs_dtheta"] > 1e-3:
                 bad.append(f"posture: {peer}: max |Δθ| {a['max_abs_dtheta']:.2e} at the same minimum")
+    if what in ("posture", "full"):
         fl = res.get("floor")
-        if fl is not None and not (_finite(fl["measured_over_floor"]) and fl["measured_over_floor"] >= 1.0):
-            bad.append(f"posture: measured/floor = {fl['measured_over_floor']!r} (must be ≥ 1)")
+        if fl is not None and "error" in fl:
+            bad.append(f"{what}: floor: {fl['error']}")
+        elif fl is not None and not (_finite(fl["measured_over_floor"]) and fl["measured_over_floor"] >= 1.0):
+            bad.append(f"{what}: measured/floor = {fl['measured_over_floor']!r} (must be ≥ 1)")
     if what == "rollout":
         a = res["agreement"]
         if not (_finite(a["max_abs_dzmp_m"]) and a["max_abs_dzmp_m"] < 1e-3):
@@ -133,28 +136,33 @@ def check_all(res: dict) -> list[str]:
     return out
 
 
-def plot_scaling(results: dict, path) -> None:
-    """Throughput against batch size (log–log), reach_jax solid, peers dashed; one panel per unit."""
+def plot_scaling(runs: dict, path, title: str | None = None) -> None:
+    """Throughput against batch size (log–log), reach_jax solid, peers dashed; one panel per unit.
+
+    ``runs``: {label: results} where results is {benchmark: result} as ``bench`` returns it; a non-empty label
+    (e.g. "H100", "CPU") is added to each line's name, so runs of several devices share the axes.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [r for res in results.values() for r in res.get("rows", [])]
+    rows = [dict(r, name=f"{r['name']} ({label})" if label else r["name"])
+            for label, results in runs.items() for res in results.values() for r in res.get("rows", [])]  # fmt: skip
     units = [u for u in ("targets/s", "steps/s") if any(r["unit"] == u for r in rows)]
     if not units:
         raise BenchCheckError("nothing to plot: no targets/s or steps/s figures")
-    fig, axes = plt.subplots(1, len(units), figsize=(6.2 * len(units), 4.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(units), figsize=(6.4 * len(units), 4.6), squeeze=False)
     for ax, unit in zip(axes[0], units):
         names = list(dict.fromkeys(r["name"] for r in rows if r["unit"] == unit))
         for name in names:
             pts = sorted((r["batch"], r["per_s"], r["peer"]) for r in rows if r["name"] == name and r["unit"] == unit)
             xs, ys, peer = [p[0] for p in pts], [p[1] for p in pts], pts[0][2]
-            style = dict(ls="--", marker="s", ms=4) if peer else dict(ls="-", marker="o", ms=5, lw=2)
             if len(xs) == 1 and peer and name.startswith(("scipy", "C MuJoCo mj_step")):
-                ax.axhline(ys[0], ls=":", lw=1.2, color="gray")
-                ax.annotate(name, (1, ys[0]), fontsize=7, va="bottom")
+                ax.axhline(ys[0], ls=":", lw=1.2, color="gray")  # a loop: the same rate at any batch
+                ax.annotate(f"{name}, any batch", (1, ys[0]), fontsize=7, va="bottom", color="dimgray")
                 continue
+            style = dict(ls="--", marker="s", ms=4, lw=1) if peer else dict(ls="-", marker="o", ms=5, lw=2.2)
             ax.plot(xs, ys, label=name, **style)
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -162,8 +170,10 @@ def plot_scaling(results: dict, path) -> None:
         ax.set_ylabel(unit)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7, loc="best")
-    env = next(iter(results.values()))["env"]
-    fig.suptitle(f"reach_jax throughput — {env['device']}, jax {env['jax']}, {env['date']}", fontsize=9)
+    if title is None:
+        env = next(iter(next(iter(runs.values())).values()))["env"]
+        title = f"reach_jax throughput: {env['device']}, jax {env['jax']}, {env['date']}"
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
