@@ -93,4 +93,8 @@ def to_jax(a, dtype) -> jax.Array:
     """``a`` as a ``jax.Array`` of ``dtype`` (a ``jax.Array`` is cast where it is, not copied through the host)."""
     if isinstance(a, jax.Array):
         return a.astype(dtype)
+    a = np.asarray(a)
+    if a.size and 0 in a.strides:  # a broadcast default (theta0, weights, payload): send one copy, broadcast there
+        src = a[tuple(slice(0, 1) if st == 0 else slice(None) for st in a.strides)]
+        return jnp.broadcast_to(jnp.asarray(np.ascontiguousarray(src), dtype), a.shape)
     return jnp.asarray(np.ascontiguousarray(a), dtype)

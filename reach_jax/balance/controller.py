@@ -27,6 +27,7 @@ import numpy as np
 from reach_jax.balance.design import observer_gain, state_feedback_gain
 from reach_jax.balance.plant import StateSpace
 from reach_jax.errors import InvalidParameterError, ShapeError
+from reach_jax.linalg import full_precision
 
 PLANES = ("sagittal", "lateral")
 """Plane order of every (2, ...) array in the balance package: x (forward), y (left)."""
@@ -90,6 +91,7 @@ class DesignParams:
     u_max: jax.Array
 
 
+@full_precision
 def design_gains(plant_d: StateSpace, design: DesignParams) -> ControllerGains:
     """Ackermann gains for both planes from a pole design; differentiable in ``design``.
 
@@ -107,6 +109,7 @@ def open_loop_gains(u_max: float = 0.1, dt: float = 0.004) -> ControllerGains:
     return ControllerGains(K=jnp.zeros((2, 2)), L=jnp.zeros((2, 2)), kp=z, ki=z, u_max=z + u_max, dt=dt)
 
 
+@full_precision
 def plane_step(plant_d: StateSpace, K, L, kp, ki, u_max, xhat, z, u_prev, y):
     """One control tick for one plane (see the module docstring). Returns (u, xhat', z')."""
     dt = plant_d.dt
@@ -120,6 +123,7 @@ def plane_step(plant_d: StateSpace, K, L, kp, ki, u_max, xhat, z, u_prev, y):
     return u, xhat_new, z_new
 
 
+@full_precision
 def controller_step(plant_d: StateSpace, gains: ControllerGains, state: ControllerState, y: jax.Array):
     """One tick for both planes: ``y`` (2,) measured ZMP (m) → (u (2,) COM reference in m, new state)."""
     u, xhat, z = jax.vmap(plane_step)(

@@ -18,6 +18,7 @@ import numpy as np
 
 from reach_jax.balance.plant import StateSpace
 from reach_jax.errors import InvalidParameterError
+from reach_jax.linalg import full_precision
 
 
 def second_order_poles(wn, zeta) -> jax.Array:
@@ -63,6 +64,7 @@ def char_poly_z(wn, zeta, dt: float) -> jax.Array:
     return jnp.stack([jnp.ones_like(r), -2 * r * c, r**2])
 
 
+@full_precision
 def ackermann(A: jax.Array, B: jax.Array, char_poly: jax.Array) -> jax.Array:
     """State-feedback row K (n,) with eig(A − B Kᵀ) the roots of ``char_poly`` (Ackermann's formula).
 
@@ -87,11 +89,13 @@ def ackermann(A: jax.Array, B: jax.Array, char_poly: jax.Array) -> jax.Array:
     return row @ phi
 
 
+@full_precision
 def state_feedback_gain(plant_d: StateSpace, wn, zeta) -> jax.Array:
     """K (n,) placing the closed-loop poles of (A_d − B_d K) at exp(s dt) of the (ω_n, ζ) pair."""
     return ackermann(plant_d.A, plant_d.B, char_poly_z(wn, zeta, plant_d.dt))
 
 
+@full_precision
 def observer_gain(plant_d: StateSpace, wn, zeta) -> jax.Array:
     """L (n,) placing the observer poles of (A_d − L C) at exp(s dt) of the (ω_n, ζ) pair (duality)."""
     return ackermann(plant_d.A.T, plant_d.C, char_poly_z(wn, zeta, plant_d.dt))

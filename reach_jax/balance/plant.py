@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from reach_jax.errors import InvalidParameterError
+from reach_jax.linalg import full_precision
 
 GRAVITY = 9.81
 """Standard gravity used throughout the balance package (m/s²)."""
@@ -180,6 +181,7 @@ def dc_gain(p: PendulumParams) -> jax.Array:
     return p.k_n / (p.k_n - p.g_n)
 
 
+@full_precision
 def discretize(ss: StateSpace, dt: float) -> StateSpace:
     """Zero-order-hold discretisation with sample time ``dt`` (s), via one matrix exponential.
 

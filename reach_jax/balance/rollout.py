@@ -31,6 +31,7 @@ from reach_jax.balance.plant import StateSpace, discretize, state_space
 from reach_jax.balance.scenario import Scenario, hand_force
 from reach_jax.balance.zmp import zmp_of_data
 from reach_jax.errors import InvalidParameterError, ShapeError
+from reach_jax.linalg import full_precision
 
 DECIMATION = 2
 """Default physics steps per control tick: 2 ms physics, a 4 ms (250 Hz) controller."""
@@ -81,6 +82,7 @@ def controller_plant(sim: BalanceSim, decimation: int = DECIMATION, spec_plants=
     return jax.tree.map(lambda *xs: jnp.stack(xs), *ds)
 
 
+@full_precision
 def initial_data(sim: BalanceSim, mx):
     """The settled rest state as ``mjx.Data`` (built by make_data + forward: keeps x64 carry dtypes stable)."""
     mjx = import_mjx()
@@ -90,6 +92,7 @@ def initial_data(sim: BalanceSim, mx):
     return mjx.forward(mx, d)
 
 
+@full_precision
 def physics_step(sim: BalanceSim, mx, d, ctrl: jax.Array, force: jax.Array):
     """One ``mjx.step`` with ankle set points ``ctrl`` (2,) rad and ``force`` (3,) N at the hand site."""
     mjx = import_mjx()
@@ -99,6 +102,7 @@ def physics_step(sim: BalanceSim, mx, d, ctrl: jax.Array, force: jax.Array):
     return mjx.step(mx, d)
 
 
+@full_precision
 def rollout_one(
     sim: BalanceSim, mx, controller: BalanceController, s: Scenario, n_ticks: int, decimation: int = DECIMATION
 ):

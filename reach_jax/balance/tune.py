@@ -44,6 +44,7 @@ from reach_jax.balance.rollout import (
 )
 from reach_jax.balance.scenario import Scenario
 from reach_jax.errors import InvalidParameterError, UnknownNameError
+from reach_jax.linalg import full_precision
 
 GAINS_FORMAT = "reach_jax.balance.gains/1"
 
@@ -88,6 +89,7 @@ def scenario_loss(traj: Trajectory, sim: BalanceSim, w: LossWeights = LossWeight
     return jnp.mean(zmp + rate + supp + lift)
 
 
+@full_precision
 def closed_loop_matrix(pd, K, L, kp, ki) -> jax.Array:
     """The (6, 6) linear closed loop of one plane: state [x (2), x̂ (2), z, u_prev], as the rollout runs it.
 
@@ -106,6 +108,7 @@ def closed_loop_matrix(pd, K, L, kp, ki) -> jax.Array:
     return jnp.concatenate([top, mid, zrow[None], u_row[None]], axis=0)
 
 
+@full_precision
 def closed_loop_decay_rate(pd, K, L, kp, ki, log2_n: int = 12) -> jax.Array:
     """Slowest decay rate (s⁻¹) of :func:`closed_loop_matrix`: −log ρ / dt, ρ ≈ ‖M^N‖^{1/N}, N = 2^log2_n.
 
@@ -204,6 +207,7 @@ def params_to_design(theta: jax.Array, u_max: jax.Array) -> DesignParams:
     return DesignParams(**{f: v[i] for i, f in enumerate(_TUNED)}, u_max=u_max)
 
 
+@full_precision
 def batch_loss(theta, sim, mx, scenarios, n_ticks, decimation, u_max, weights):
     """Mean tuning loss over a batch of scenarios for log-design ``theta`` (12,). Pure."""
     pd = controller_plant(sim, decimation)
