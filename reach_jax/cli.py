@@ -466,8 +466,8 @@ def _bench(args) -> int:
             env = results[what]["env"]
             log("  " + ", ".join(f"{k} {env[k]}" for k in ("device", "jax", "mujoco", "date") if k in env))
     problems = [p for what, r in results.items() for p in suite.check(what, r)]
-    out = {"command": "reach-jax " + " ".join(sys.argv[1:]) if sys.argv[1:] else None, "results": results,
-           "problems": problems}  # fmt: skip
+    argv = [pathlib.Path(a).name if pathlib.Path(a).is_absolute() else a for a in sys.argv[1:]]  # no local paths
+    out = {"command": "reach-jax " + " ".join(argv) if argv else None, "results": results, "problems": problems}
     if args.plot is not None and args.what != "energy":
         suite.plot_scaling({"": results}, args.plot)
         log(f"wrote {args.plot}")

@@ -139,7 +139,8 @@ def check_all(res: dict) -> list[str]:
 
 
 def plot_scaling(runs: dict, path, title: str | None = None) -> None:
-    """Throughput against batch size (log–log), reach_jax solid, peers dashed; one panel per unit.
+    """Throughput against batch size (log–log): one colour per solver, one marker and line style per run (device);
+    reach_jax thick, peers thin, loops (the same rate at any batch) as dotted horizontal lines. One panel per unit.
 
     ``runs``: {label: results} where results is {benchmark: result} as ``bench`` returns it; a non-empty label
     (e.g. "H100", "CPU") is added to each line's name, so runs of several devices share the axes.
@@ -149,29 +150,39 @@ def plot_scaling(runs: dict, path, title: str | None = None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [dict(r, name=f"{r['name']} ({label})" if label else r["name"])
-            for label, results in runs.items() for res in results.values() for r in res.get("rows", [])]  # fmt: skip
+    rows = [dict(r, label=label) for label, results in runs.items() for res in results.values()
+            for r in res.get("rows", [])]  # fmt: skip
     units = [u for u in ("targets/s", "steps/s") if any(r["unit"] == u for r in rows)]
     if not units:
         raise BenchCheckError("nothing to plot: no targets/s or steps/s figures")
-    fig, axes = plt.subplots(1, len(units), figsize=(6.4 * len(units), 4.6), squeeze=False)
+    labels = list(runs)
+    markers = dict(zip(labels, "os^Dv<>"))
+    dashes = dict(zip(labels, ["-", "--", "-.", ":"] * 2))
+    fig, axes = plt.subplots(1, len(units), figsize=(7.2 * len(units), 5.0), squeeze=False)
     for ax, unit in zip(axes[0], units):
-        names = list(dict.fromkeys(r["name"] for r in rows if r["unit"] == unit))
-        for name in names:
-            pts = sorted((r["batch"], r["per_s"], r["peer"]) for r in rows if r["name"] == name and r["unit"] == unit)
-            xs, ys, peer = [p[0] for p in pts], [p[1] for p in pts], pts[0][2]
-            if len(xs) == 1 and peer and name.startswith(("scipy", "C MuJoCo mj_step")):
-                ax.axhline(ys[0], ls=":", lw=1.2, color="gray")  # a loop: the same rate at any batch
-                ax.annotate(f"{name}, any batch", (1, ys[0]), fontsize=7, va="bottom", color="dimgray")
-                continue
-            style = dict(ls="--", marker="s", ms=4, lw=1) if peer else dict(ls="-", marker="o", ms=5, lw=2.2)
-            ax.plot(xs, ys, label=name, **style)
+        mine = [r for r in rows if r["unit"] == unit]
+        bases = list(dict.fromkeys(r["name"] for r in mine))
+        colors = {b: plt.cm.tab20(i % 20) for i, b in enumerate(bases)}
+        for base in bases:
+            for label in labels:
+                sel = [r for r in mine if r["name"] == base and r["label"] == label]
+                pts = sorted((r["batch"], r["per_s"], r["peer"]) for r in sel)
+                if not pts:
+                    continue
+                xs, ys, peer = [p[0] for p in pts], [p[1] for p in pts], pts[0][2]
+                name = f"{base} ({label})" if label else base
+                if len(xs) == 1 and peer and base.startswith(("scipy", "C MuJoCo mj_step")):
+                    ax.axhline(ys[0], ls=":", lw=1.0, color=colors[base])  # a loop: the same rate at any batch
+                    ax.annotate(f"{name}, any batch", (1, ys[0]), fontsize=6.5, va="bottom", color=colors[base])
+                    continue
+                ax.plot(xs, ys, label=name, color=colors[base], marker=markers[label], ms=6 if not peer else 4,
+                        lw=2.4 if not peer else 1.0, ls=dashes[label])  # fmt: skip
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("batch (lanes per call)")
         ax.set_ylabel(unit)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        ax.grid(True, which="major", alpha=0.3)
+        ax.legend(fontsize=6.5, loc="upper left", ncol=2 if len(bases) > 6 else 1)
     if title is None:
         env = next(iter(next(iter(runs.values())).values()))["env"]
         title = f"reach_jax throughput: {env['device']}, jax {env['jax']}, {env['date']}"
