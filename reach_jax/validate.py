@@ -4,9 +4,10 @@ Everything here runs before tracing and raises a :class:`ReachJaxError`
 subclass with a one-line message; nothing here runs under jit.
 
 Inputs that are already ``jax.Array`` objects stay where they are: their checks run
-on their device and only a boolean comes back, so a GPU batch is not copied
-to the host and back (on an H100, that round trip cost a 1e7-target
-``solve_pelvis`` 128 ms, against ~8 ms for the solve itself).
+on their device and only a boolean comes back, so a GPU batch is not copied to the
+host and back; broadcast defaults travel as one row (:func:`to_jax`). On an H100, a
+1e7-target ``solve_pelvis`` took 129 ms with host-side checks and N-lane defaults,
+29 ms without, against 9.4 ms for its jitted core.
 """
 
 from __future__ import annotations
