@@ -99,6 +99,14 @@ def table_cell(rpy: jax.Array, l: jax.Array, arm, options: ArmIKOptions = ArmIKO
     return jnp.where(ok, mm, 0.0), q
 
 
+def grid_cells(distances, angles) -> tuple[np.ndarray, np.ndarray]:
+    """The table's cells in storage order: (rpy (C, 3) rad, l (C,) m), C = A³·L, float32."""
+    d = np.asarray(distances, np.float32)
+    a = np.asarray(angles, np.float32)
+    R, P, Y, L = np.meshgrid(a, a, a, d, indexing="ij")
+    return np.stack([R.ravel(), P.ravel(), Y.ravel()], axis=-1), L.ravel()
+
+
 def build_table(
     robot: HumanoidModel,
     hand: Hand = "right",
@@ -112,9 +120,7 @@ def build_table(
     arm = robot.arm_for(hand)
     d = np.asarray(distances, np.float32)
     a = np.asarray(angles, np.float32)
-    R, P, Y, L = np.meshgrid(a, a, a, d, indexing="ij")
-    rpy = np.stack([R.ravel(), P.ravel(), Y.ravel()], axis=-1)
-    ls = L.ravel()
+    rpy, ls = grid_cells(d, a)
     n = ls.shape[0]
     pad = (-n) % chunk
     rpy = np.concatenate([rpy, np.repeat(rpy[-1:], pad, 0)])

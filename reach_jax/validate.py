@@ -72,22 +72,23 @@ def per_lane(x, n: int, name: str, width: int | None = None, default=None) -> np
         raise ShapeError(f"{name}: expected shape {shapes} with N = {n}, got {a.shape}") from None
 
 
-def positive(a: np.ndarray, name: str) -> None:
+def positive(a, name: str) -> None:
     """Raise InvalidParameterError if a finite entry of ``a`` is ≤ 0 (non-finite entries become a status)."""
-    xp = _xp(a) if isinstance(a, jax.Array) else np
-    a = a if xp is jnp else np.asarray(a)
-    bad = xp.isfinite(a) & (a <= 0)
-    if bool(xp.any(bad)):
-        raise InvalidParameterError(f"{name}: must be > 0, got {np.asarray(a)[np.asarray(bad)].ravel()[0]!r}")
+    _refuse(a, name, lambda x: x <= 0, "> 0")
 
 
-def nonnegative(a: np.ndarray, name: str) -> None:
+def nonnegative(a, name: str) -> None:
     """Raise InvalidParameterError if a finite entry of ``a`` is < 0."""
-    xp = _xp(a) if isinstance(a, jax.Array) else np
+    _refuse(a, name, lambda x: x < 0, "≥ 0")
+
+
+def _refuse(a, name: str, bad_if, want: str) -> None:
+    """Raise if ``bad_if`` holds for a finite entry of ``a``; a ``jax.Array`` is checked on its device."""
+    xp = _xp(a)
     a = a if xp is jnp else np.asarray(a)
-    bad = xp.isfinite(a) & (a < 0)
+    bad = xp.isfinite(a) & bad_if(a)
     if bool(xp.any(bad)):
-        raise InvalidParameterError(f"{name}: must be ≥ 0, got {np.asarray(a)[np.asarray(bad)].ravel()[0]!r}")
+        raise InvalidParameterError(f"{name}: must be {want}, got {np.asarray(a)[np.asarray(bad)].ravel()[0]!r}")
 
 
 def to_jax(a, dtype) -> jax.Array:

@@ -185,11 +185,9 @@ def bench_posture(
         log(f"  ratio {k}: {v:,.3g}x")
     fl = None
     if floor:
-        try:
-            fl = posture_floor(fast_args, FAST, fast_row.median_s, n, dt, quick=quick_floor, log=log)
-        except Exception as e:  # noqa: BLE001 - the floor must not cost the figures above; check() reports it
-            fl = {"error": f"{type(e).__name__}: {e}"}
-            log(f"    floor not computed: {fl['error']}")
+        fn = lambda *a: _solve_pelvis_batch(*a, hand="right", options=FAST)  # noqa: E731
+        fl = _floor_of(f"solve_pelvis 1 start/{FAST.max_iter} it", fn, fast_args, fast_row.median_s, n, dt,
+                       quick_floor, log)  # fmt: skip
     return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(x) for x in rows], "ratios": ratios,
             "agreement": agreement, "floor": fl}  # fmt: skip
 
@@ -235,16 +233,12 @@ def _matched_brute(brute, slsqp_agree, fast_per_s):
 def _ratios(rows: list[Row]) -> dict:
     """reach_jax's throughput over each peer's: reach_jax (the default) at its largest batch, the peer at its best
     batch; and the single start over the SLSQP loop (the goal of issue 7)."""
-    mine = {}
-    for nm in ("solve_pelvis",):
-        cand = [x for x in rows if x.name == nm]
-        if cand:
-            mine[nm] = max(cand, key=lambda x: x.batch)
     out = {}
-    for peer in sorted({x.name for x in rows if x.peer}):
+    cand = [x for x in rows if x.name == "solve_pelvis"]
+    m = max(cand, key=lambda x: x.batch) if cand else None
+    for peer in sorted({x.name for x in rows if x.peer}) if m else ():
         best = max((x for x in rows if x.name == peer), key=lambda x: x.per_s)
-        for m in mine.values():
-            out[f"{m.name}@{m.batch} / {peer}@{best.batch}"] = m.per_s / best.per_s
+        out[f"{m.name}@{m.batch} / {peer}@{best.batch}"] = m.per_s / best.per_s
     fast = [x for x in rows if x.name == "solve_pelvis 1 start/8 it"]
     slsqp = [x for x in rows if x.name == "scipy SLSQP loop"]
     if fast and slsqp:
@@ -252,15 +246,22 @@ def _ratios(rows: list[Row]) -> dict:
     return out
 
 
-def posture_floor(args, options, measured_s, n, dt, quick=False, log=print):
-    """Flops and bytes of the single-start batched solve against the device's ceilings (issue 7, part 4)."""
+def _floor_of(name: str, fn, args, measured_s: float, n: int, dt, quick: bool, log) -> dict:
+    """Flops and bytes of ``fn(*args)`` against the device's ceilings (issue 7, part 4).
+
+    Never costs the figures already taken: an error becomes ``{"error": ...}``, which ``suite.check`` reports.
+    """
     from reach_jax.bench import floor as F
 
-    count = F.count_ops(lambda *a: _solve_pelvis_batch(*a, hand="right", options=options), *args)
-    ceil = F.device_ceilings(str(jnp.dtype(dt)), quick=quick)
-    res = F.floor(count, ceil, measured_s, n)
-    log(F.fmt_floor(f"solve_pelvis 1 start/{options.max_iter} it @{n:,}", res))
-    return {"count": dataclasses.asdict(count), "ceilings": ceil, **res}
+    try:
+        count = F.count_ops(fn, *args)
+        ceil = F.device_ceilings(str(jnp.dtype(dt)), quick=quick)
+        res = {"count": dataclasses.asdict(count), "ceilings": ceil, **F.floor(count, ceil, measured_s, n)}
+        log(F.fmt_floor(f"{name} @{n:,}", res))
+    except Exception as e:  # noqa: BLE001
+        res = {"error": f"{type(e).__name__}: {e}"}
+        log(f"    floor not computed: {res['error']}")
+    return res
 
 
 # ----------------------------------------------------------------------------- full posture
@@ -291,15 +292,7 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
         last = (fargs, rows[-1], n)
     fl = None
     if floor:
-        from reach_jax.bench import floor as F
-
         fargs, row, n = last
-        try:
-            count = F.count_ops(lambda *a: _select_batch(*a, **static), *fargs)
-            ceil = F.device_ceilings(str(dt), quick=quick_floor)
-            fl = {"count": dataclasses.asdict(count), "ceilings": ceil, **F.floor(count, ceil, row.median_s, n)}
-            log(F.fmt_floor(f"select_postures @{n:,}", fl))
-        except Exception as e:  # noqa: BLE001 - as in bench_posture
-            fl = {"error": f"{type(e).__name__}: {e}"}
-            log(f"    floor not computed: {fl['error']}")
+        fn = lambda *a: _select_batch(*a, **static)  # noqa: E731
+        fl = _floor_of("select_postures", fn, fargs, row.median_s, n, dt, quick_floor, log)
     return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(x) for x in rows], "floor": fl}

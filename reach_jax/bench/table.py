@@ -11,21 +11,15 @@ all cells in one call).
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax.bench.timing import environment, fmt_row, row_from_times, time_compiled
+from reach_jax.bench.timing import environment, fmt_row, row_from_times
 from reach_jax.robot import drc_hubo
-from reach_jax.table import DEFAULT_ANGLES, DEFAULT_DISTANCES, table_cell
-
-
-def _grid(distances, angles):
-    d = np.asarray(distances, np.float32)
-    a = np.asarray(angles, np.float32)
-    R, P, Y, L = np.meshgrid(a, a, a, d, indexing="ij")
-    return np.stack([R.ravel(), P.ravel(), Y.ravel()], axis=-1), L.ravel()
+from reach_jax.table import DEFAULT_ANGLES, DEFAULT_DISTANCES, grid_cells, table_cell
 
 
 def bench_table(distances=DEFAULT_DISTANCES, angles=DEFAULT_ANGLES, chunk: int | None = None, repeat: int = 3,
@@ -33,7 +27,7 @@ def bench_table(distances=DEFAULT_DISTANCES, angles=DEFAULT_ANGLES, chunk: int |
     """Compile and build time of the reach table; ``chunk=None``: 2,048 on the CPU, every cell elsewhere."""
     robot = drc_hubo()
     arm = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), robot.arm_for(hand))
-    rpy, ls = _grid(distances, angles)
+    rpy, ls = grid_cells(distances, angles)
     n = ls.shape[0]
     if chunk is None:
         chunk = 2048 if jax.default_backend() == "cpu" else n
@@ -42,13 +36,12 @@ def bench_table(distances=DEFAULT_DISTANCES, angles=DEFAULT_ANGLES, chunk: int |
     rpy = jnp.asarray(np.concatenate([rpy, np.repeat(rpy[-1:], pad, 0)]))
     ls = jnp.asarray(np.concatenate([ls, np.repeat(ls[-1:], pad, 0)]))
     cell = jax.jit(jax.vmap(table_cell, in_axes=(0, 0, None)))
-    c, _, _ = time_compiled(cell, (rpy[:chunk], ls[:chunk], arm), 0)
+    t0 = time.perf_counter()
     compiled = cell.lower(rpy[:chunk], ls[:chunk], arm).compile()
+    c = time.perf_counter() - t0
 
     def build():
         return [compiled(rpy[s : s + chunk], ls[s : s + chunk], arm) for s in range(0, n + pad, chunk)]
-
-    import time
 
     jax.block_until_ready(build())
     times, mm = [], None
