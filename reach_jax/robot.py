@@ -83,6 +83,10 @@ class HumanoidModel:
         m_total, m_upper, m_arm: masses (kg): whole robot, upper body above
             the hip-pitch axis (arms included), one arm.
         name: a label, static.
+        source: for a model derived from an MJCF
+            (:func:`reach_jax.humanoid.from_mjcf`), the file and the names of its
+            parts (a hashable :class:`reach_jax.humanoid.MjcfSource`), static;
+            ``None`` for the paper's model.
     """
 
     d12: jax.Array
@@ -95,6 +99,14 @@ class HumanoidModel:
     m_upper: jax.Array
     m_arm: jax.Array
     name: str = dataclasses.field(metadata=dict(static=True), default="humanoid")
+    source: object = dataclasses.field(metadata=dict(static=True), default=None)
+
+    @classmethod
+    def from_mjcf(cls, source, **kwargs) -> HumanoidModel:
+        """The simplified model of an MJCF humanoid: see :func:`reach_jax.humanoid.from_mjcf`."""
+        from reach_jax.humanoid.adapter import from_mjcf
+
+        return from_mjcf(source, **kwargs)
 
     def d12_signed(self, hand: Hand) -> jax.Array:
         """Signed lateral offset of ``hand``'s shoulder: -d12 right, +d12 left (metres)."""
@@ -114,6 +126,12 @@ class HumanoidModel:
         for leaf in jax.tree_util.tree_leaves(self):
             h.update(np.asarray(leaf, np.float64).tobytes())
         h.update(repr(self.arm.names).encode())
+        if self.source is not None:  # names and the file's name, not the machine's path to it
+            h.update(
+                repr(
+                    dataclasses.replace(self.source, path=self.source.path.replace("\\", "/").rsplit("/", 1)[-1])
+                ).encode()
+            )
         return h.hexdigest()[:16]
 
     def validate(self) -> HumanoidModel:

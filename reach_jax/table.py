@@ -32,6 +32,17 @@ from reach_jax.robot import Hand, HumanoidModel, check_hand
 
 TABLE_VERSION = 1
 DEFAULT_DISTANCES = tuple(np.round(np.arange(0.20, 0.7401, 0.02), 4).tolist())
+
+
+def default_distances(robot: HumanoidModel) -> tuple[float, ...]:
+    """The table's distance grid (m): :data:`DEFAULT_DISTANCES` for the paper's arm; for a model from
+    an MJCF, 28 points from 30 % to 98 % of its arm's straight reach."""
+    if robot.source is None:
+        return DEFAULT_DISTANCES
+    reach = float(robot.arm.reach)
+    return tuple(np.round(np.linspace(0.30 * reach, 0.98 * reach, 28), 4).tolist())
+
+
 DEFAULT_ANGLES = tuple(np.round(np.deg2rad(np.arange(-60.0, 60.01, 20.0)), 6).tolist())
 
 
@@ -110,7 +121,7 @@ def grid_cells(distances, angles) -> tuple[np.ndarray, np.ndarray]:
 def build_table(
     robot: HumanoidModel,
     hand: Hand = "right",
-    distances=DEFAULT_DISTANCES,
+    distances=None,
     angles=DEFAULT_ANGLES,
     chunk: int = 2048,
     progress: bool = True,
@@ -118,7 +129,7 @@ def build_table(
     """Build the reach table by one jitted, vmapped computation over all cells (chunked for progress)."""
     check_hand(hand)
     arm = robot.arm_for(hand)
-    d = np.asarray(distances, np.float32)
+    d = np.asarray(default_distances(robot) if distances is None else distances, np.float32)
     a = np.asarray(angles, np.float32)
     rpy, ls = grid_cells(d, a)
     n = ls.shape[0]
@@ -192,7 +203,7 @@ def reach_table(
     robot: HumanoidModel,
     hand: Hand = "right",
     *,
-    distances=DEFAULT_DISTANCES,
+    distances=None,
     angles=DEFAULT_ANGLES,
     cache: bool = True,
     progress: bool = True,
@@ -204,6 +215,7 @@ def reach_table(
     """
     check_hand(hand)
     robot.validate()
+    distances = default_distances(robot) if distances is None else distances
     path = cache_dir() / f"table_{robot.name}_{hand}_{_cache_key(robot, hand, distances, angles)}.npz"
     if cache and path.exists():
         try:

@@ -1,0 +1,311 @@
+"""From an MJCF humanoid to the simplified model of the paper's Fig. 2.
+
+:func:`from_mjcf` reads a MuJoCo model at a reference pose (a keyframe with
+the torso upright, waist and arm joints at zero) and derives, with MuJoCo's
+own kinematics (``mj_kinematics``):
+
+- the frame F of eq. 2.4: origin at the midpoint of the two hip-pitch joint
+  anchors, axes the world's at the reference pose. θ01 is its height above
+  the floor; the posture problem's origin is the floor point below it.
+- d12, lb: the right shoulder's first joint anchor in F is (x, −d12, lb); its
+  small forward offset x goes into the arm chain's first offset, so the
+  shoulder point P of eq. 2.6 is exactly F·(0, −d12, lb).
+- the right arm as a product-of-exponentials chain: joint anchors and axes
+  in F with the arm straight (the elbow re-zeroed where the MJCF's zero is
+  bent, :func:`straight_elbow`), the palm site as the end point. The chain's
+  palm rotation is relative to the palm site's orientation there (so the
+  reach table's hand orientations are too).
+- bounds on Θ from the joint limits and the leg geometry (below), masses
+  from the body masses.
+
+θ1 bounds: the hip above the ankle with both feet flat, knee flexion k. The
+hip-to-ankle distance is √(L1² + L2² + 2 L1 L2 cos k); the shank leans
+forward by asin(L1 sin k / distance), which the ankle-pitch limit bounds (the smaller of its two sides).
+θ1 spans the lowest feasible hip height to the straight-knee height, less
+margins. θ2 and θ3 bounds are the hip-pitch/waist-pitch and waist-yaw limits
+intersected with ``pitch_limits`` and ``yaw_limits`` (the COM, not the
+joints, limits how far a real humanoid can lean; the whole-body posture
+reports the COM margin it gets).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from reach_jax.errors import InvalidParameterError, UnknownNameError
+from reach_jax.robot import ArmChain, HumanoidModel
+
+
+@dataclasses.dataclass(frozen=True)
+class MjcfSource:
+    """The names that tie a :class:`HumanoidModel` to its MJCF (static, hashable).
+
+    Attributes:
+        path: the MJCF file (a scene with a floor, ideally MJX-ready).
+        keyframe: reference keyframe name (torso upright); ``None``: ``qpos0``.
+        root_body: the floating-base body (pelvis).
+        torso_body: the body the shoulders hang from.
+        hip_pitch: (left, right) hip-pitch joint names.
+        knee: (left, right) knee joint names.
+        ankle_pitch: (left, right) ankle-pitch joint names.
+        ankle_roll: (left, right) ankle-roll joint names (the balance
+            controller's lateral plane).
+        feet: (left, right) sole site names (on the sole, below the ankle).
+        arm_right, arm_left: the 7 arm joint names, shoulder to wrist.
+        palm: (right, left) palm site names: the point that reaches the target.
+        waist: joint names zeroed at the reference pose (waist yaw/roll/pitch).
+        extra_sites: ``(site, body, (x, y, z))`` sites added on load, for
+            models without a palm site (position in the body's frame, metres).
+    """
+
+    path: str
+    keyframe: str | None
+    root_body: str
+    torso_body: str
+    hip_pitch: tuple[str, str]
+    knee: tuple[str, str]
+    ankle_pitch: tuple[str, str]
+    ankle_roll: tuple[str, str]
+    feet: tuple[str, str]
+    arm_right: tuple[str, ...]
+    arm_left: tuple[str, ...]
+    palm: tuple[str, str]
+    waist: tuple[str, ...] = ()
+    extra_sites: tuple[tuple[str, str, tuple[float, float, float]], ...] = ()
+
+    def arm(self, hand: str) -> tuple[str, ...]:
+        """The 7 joint names of ``hand``'s arm."""
+        return self.arm_right if hand == "right" else self.arm_left
+
+    def palm_site(self, hand: str) -> str:
+        """The palm site of ``hand``."""
+        return self.palm[0] if hand == "right" else self.palm[1]
+
+    def load(self):
+        """The ``mujoco.MjModel`` of :attr:`path`, with :attr:`extra_sites` added."""
+        return self.spec().compile()
+
+    def spec(self):
+        """The ``mujoco.MjSpec`` of :attr:`path`, with :attr:`extra_sites` added (to edit before compiling)."""
+        import mujoco
+
+        spec = mujoco.MjSpec.from_file(self.path)
+        for site, body, pos in self.extra_sites:
+            b = spec.body(body)
+            if b is None:
+                raise UnknownNameError(f"the MJCF has no body named {body!r} (for site {site!r})")
+            b.add_site(name=site, pos=list(pos), size=[0.01, 0.01, 0.01])
+        return spec
+
+
+def _id(m, kind: str, name: str) -> int:
+    import mujoco
+
+    obj = {"joint": mujoco.mjtObj.mjOBJ_JOINT, "body": mujoco.mjtObj.mjOBJ_BODY, "site": mujoco.mjtObj.mjOBJ_SITE}
+    i = mujoco.mj_name2id(m, obj[kind], name)
+    if i < 0:
+        raise UnknownNameError(f"the MJCF has no {kind} named {name!r}")
+    return i
+
+
+def reference_qpos(m, source: MjcfSource) -> np.ndarray:
+    """(nq,) the reference pose: the keyframe, root upright at the origin's xy, waist and arms at zero."""
+    if source.keyframe is None:
+        qpos = np.array(m.qpos0)
+    else:
+        import mujoco
+
+        k = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, source.keyframe)
+        if k < 0:
+            raise UnknownNameError(f"the MJCF has no keyframe named {source.keyframe!r}")
+        qpos = np.array(m.key_qpos[k])
+    root = _id(m, "body", source.root_body)
+    jnt = m.body_jntadr[root]
+    if jnt < 0 or m.jnt_type[jnt] != 0:
+        raise InvalidParameterError(f"root body {source.root_body!r} has no free joint")
+    a = m.jnt_qposadr[jnt]
+    qpos[a + 3 : a + 7] = (1.0, 0.0, 0.0, 0.0)
+    for name in (*source.waist, *source.arm_right, *source.arm_left):
+        qpos[m.jnt_qposadr[_id(m, "joint", name)]] = 0.0
+    return qpos
+
+
+def _kinematics(m, qpos):
+    import mujoco
+
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    return d
+
+
+def reference_frame(m, source: MjcfSource, qpos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """F at the reference pose: (origin (3,) in the world, its (3,) offset in the root body's frame) in metres."""
+    qpos = reference_qpos(m, source) if qpos is None else qpos
+    d = _kinematics(m, qpos)
+    hips = [d.xanchor[_id(m, "joint", j)] for j in source.hip_pitch]
+    origin = 0.5 * (hips[0] + hips[1])
+    root = _id(m, "body", source.root_body)
+    return origin, d.xmat[root].reshape(3, 3).T @ (origin - d.xpos[root])
+
+
+def _rotate(axis: np.ndarray, angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` about the unit ``axis`` (Rodrigues)."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+
+
+def straight_elbow(anchors: np.ndarray, axes: np.ndarray, palm: np.ndarray, elbow: int = 3) -> float:
+    """The elbow angle (rad, from the MJCF's zero) that puts the forearm in line with the upper arm.
+
+    The reach table (eq. 2.3) is built around a straight arm hanging below
+    the shoulder, as the paper's arm is at q = 0. Models whose zero pose has
+    a bent elbow (G1: 90°) get their chain re-zeroed at this angle.
+    """
+    a = axes[elbow]
+    u = anchors[elbow] - anchors[0]
+    f = palm - anchors[elbow]
+    u_p, f_p = u - a * (a @ u), f - a * (a @ f)
+    return float(np.arctan2(a @ np.cross(f_p, u_p), f_p @ u_p))
+
+
+def arm_chain(m, source: MjcfSource, hand: str = "right") -> tuple[ArmChain, np.ndarray, np.ndarray, np.ndarray]:
+    """The arm of ``hand`` as a chain in F, re-zeroed with a straight elbow.
+
+    Returns:
+        ``(chain, first, q_offset, R_palm0)``: the chain; the shoulder's first
+        joint anchor in F (metres); (7,) the MJCF joint angles at the chain's
+        zero (q_mjcf = q_chain + q_offset, radians; only the elbow is
+        non-zero); (3, 3) the palm site's orientation in F at the chain's zero
+        (the chain's palm rotation is relative to it).
+
+    Offsets: ``offsets[0]`` is the forward (x) offset of the first joint from
+    P = (0, ∓d12, lb), ``offsets[i]`` the anchor-to-anchor vectors, ``offsets[7]``
+    the last anchor to the palm site, all at the chain's zero in F.
+    """
+    qpos = reference_qpos(m, source)
+    d = _kinematics(m, qpos)
+    origin, _ = reference_frame(m, source, qpos)
+    names = source.arm(hand)
+    if len(names) != 7:
+        raise InvalidParameterError(f"the {hand} arm needs 7 joints, got {len(names)}: {names}")
+    ids = [_id(m, "joint", j) for j in names]
+    for j, i in zip(names, ids):
+        if m.jnt_type[i] != 3:
+            raise InvalidParameterError(f"arm joint {j!r} is not a hinge")
+    anchors = np.stack([d.xanchor[i] - origin for i in ids])
+    axes = np.stack([d.xaxis[i] / np.linalg.norm(d.xaxis[i]) for i in ids])
+    site = _id(m, "site", source.palm_site(hand))
+    palm = d.site_xpos[site] - origin
+    e = straight_elbow(anchors, axes, palm)
+    R_e = _rotate(axes[3], e)
+    pivot = anchors[3]
+    anchors[4:] = pivot + (anchors[4:] - pivot) @ R_e.T
+    axes[4:] = axes[4:] @ R_e.T
+    palm = pivot + R_e @ (palm - pivot)
+    first = anchors[0]
+    offsets = np.concatenate([[[first[0], 0.0, 0.0]], np.diff(anchors, axis=0), [palm - anchors[-1]]])
+    q_offset = np.zeros(7)
+    q_offset[3] = e
+    limited = m.jnt_limited[ids].astype(bool)
+    rng = np.where(limited[:, None], m.jnt_range[ids], [[-np.pi, np.pi]]) - q_offset[:, None]
+    chain = ArmChain(
+        axes=jnp.asarray(axes),
+        offsets=jnp.asarray(offsets),
+        q_min=jnp.asarray(rng[:, 0]),
+        q_max=jnp.asarray(rng[:, 1]),
+        names=tuple(names),
+    )
+    return chain, first, q_offset, R_e @ d.site_xmat[site].reshape(3, 3)
+
+
+def _leg_bounds(m, source: MjcfSource, theta01: float, margin: float) -> tuple[float, float]:
+    """θ1 range (m) from the right leg's geometry and its knee and ankle-pitch limits (module docstring)."""
+    d = _kinematics(m, reference_qpos(m, source))
+    hip, knee, ankle = (d.xanchor[_id(m, "joint", j[1])] for j in (source.hip_pitch, source.knee, source.ankle_pitch))
+    sole = d.site_xpos[_id(m, "site", source.feet[1])]
+    l1, l2 = np.linalg.norm(hip - knee), np.linalg.norm(knee - ankle)
+    h_ankle = ankle[2] - sole[2]
+    kid, aid = _id(m, "joint", source.knee[1]), _id(m, "joint", source.ankle_pitch[1])
+    k_max = float(np.max(np.abs(m.jnt_range[kid]))) if m.jnt_limited[kid] else 2.5
+    a_max = float(np.min(np.abs(m.jnt_range[aid]))) if m.jnt_limited[aid] else 1.0  # either way's limit
+    k = np.linspace(0.0, k_max, 2001)
+    dist = np.sqrt(l1 * l1 + l2 * l2 + 2 * l1 * l2 * np.cos(k))
+    lean = np.arcsin(np.clip(l1 * np.sin(k) / dist, -1, 1))
+    ok = lean <= a_max
+    h = h_ankle + dist
+    return float(np.min(h[ok]) - theta01 + margin), float(h[0] - theta01 - margin)
+
+
+def _joint_range(m, name: str | None, default: tuple[float, float]) -> tuple[float, float]:
+    if name is None:
+        return default
+    i = _id(m, "joint", name)
+    return tuple(m.jnt_range[i]) if m.jnt_limited[i] else default
+
+
+def from_mjcf(
+    source: MjcfSource,
+    *,
+    name: str | None = None,
+    pitch_limits: tuple[float, float] = (-0.3, 0.9),
+    yaw_limits: tuple[float, float] = (-1.5, 1.5),
+    waist_yaw: str | None = None,
+    height_margin: float = 0.03,
+) -> HumanoidModel:
+    """The simplified model (paper Fig. 2) of an MJCF humanoid, derived with MuJoCo's kinematics.
+
+    Args:
+        source: the MJCF file and the names of its parts (:class:`MjcfSource`).
+        name: the model's label (default: the file's stem).
+        pitch_limits: θ2 range (rad) a user accepts; intersected with nothing
+            else (the hips reach far beyond what the COM allows).
+        yaw_limits: θ3 range (rad), intersected with ``waist_yaw``'s range.
+        waist_yaw: the waist-yaw joint, whose range bounds θ3 (``None``: no joint bound).
+        height_margin: kept from the straight-knee and deepest-squat heights (m).
+
+    Returns:
+        A validated :class:`HumanoidModel` whose ``source`` is ``source``.
+    """
+    path = Path(source.path)
+    if not path.is_file():
+        raise InvalidParameterError(f"no MJCF file at {source.path!r}")
+    m = source.load()
+    origin, _ = reference_frame(m, source)
+    theta01 = float(origin[2])
+    arm, first, _, _ = arm_chain(m, source, "right")
+    d12, lb = float(-first[1]), float(first[2])
+    if d12 <= 0:
+        raise InvalidParameterError(f"the right shoulder is not on the right (y = {first[1]:.3f} m): check arm_right")
+    lo1, hi1 = _leg_bounds(m, source, theta01, height_margin)
+    wy = _joint_range(m, waist_yaw, yaw_limits)
+    theta_min = np.array([lo1, pitch_limits[0], max(yaw_limits[0], wy[0])])
+    theta_max = np.array([hi1, pitch_limits[1], min(yaw_limits[1], wy[1])])
+    root = _id(m, "body", source.root_body)
+    m_total = float(m.body_subtreemass[root])
+    legs = 0.0
+    for j in source.hip_pitch:  # the leg's first body: the root's child on the path to the hip joint
+        b = m.jnt_bodyid[_id(m, "joint", j)]
+        while m.body_parentid[b] != root:
+            b = m.body_parentid[b]
+        legs += float(m.body_subtreemass[b])
+    arm_root = m.jnt_bodyid[_id(m, "joint", source.arm_right[0])]
+    f = jnp.asarray
+    return HumanoidModel(
+        d12=f(d12),
+        lb=f(lb),
+        theta01=f(theta01),
+        theta_min=f(theta_min),
+        theta_max=f(theta_max),
+        arm=arm,
+        m_total=f(m_total),
+        m_upper=f(m_total - legs),
+        m_arm=f(float(m.body_subtreemass[arm_root])),
+        name=name or path.stem,
+        source=source,
+    ).validate()
