@@ -30,3 +30,7 @@ class InvalidParameterError(ReachJaxError):
 
 class TableError(ReachJaxError):
     """A reach table does not match the robot or hand it is used with, or is corrupt."""
+
+
+class RenderUnavailableError(ReachJaxError):
+    """MuJoCo cannot create an offscreen OpenGL context in this process (see ``reach_jax.humanoid.render``)."""

@@ -1,6 +1,16 @@
 """Shared fixtures. x64 is enabled for the whole session so oracle tests can run in float64;
 float32 tests pass float32 arrays explicitly (reach_jax picks the dtype from its inputs)."""
 
+import os
+import sys
+from ctypes.util import find_library
+
+# Headless MuJoCo rendering (test_humanoid_render.py): mujoco reads MUJOCO_GL once, when first imported. Only where
+# the EGL and GL libraries exist: without them `import mujoco` itself fails (OSError) under MUJOCO_GL=egl.
+if "MUJOCO_GL" not in os.environ and sys.platform.startswith("linux") and find_library("EGL"):
+    if find_library("OpenGL") or find_library("GL"):
+        os.environ["MUJOCO_GL"] = "egl"
+
 import jax
 import numpy as np
 import pytest
