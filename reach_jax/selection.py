@@ -491,8 +491,9 @@ def select_postures(
         mm_rtol: converged lanes have mm ≥ mm_des·(1 − mm_rtol).
     """
     check_hand(hand)
-    robot, t, n, th0, w, dtype = _common(targets, theta0, weights, robot, mm_des)
-    table = (table if table is not None else reach_table(robot, hand)).check(robot, hand).astype(dtype)
+    base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
+    robot, t, n, th0, w, dtype = _common(targets, theta0, weights, base, mm_des)
+    table = (table if table is not None else reach_table(base, hand)).check(base, hand).astype(dtype)
     mm = V.per_lane(mm_des, n, "mm_des")
     V.positive(mm, "mm_des")
     rpy = _orientation(orientation, n, table)
@@ -528,13 +529,14 @@ def select_postures_two_hands(
         tables: (right, left) reach tables; default built/cached.
         orientations: (2, 3) or (N, 2, 3) hand orientations (rad); default zeros.
     """
-    robot, tr, n, th0, w, dtype = _common(targets_right, theta0, weights, robot, mm_des)
+    base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
+    robot, tr, n, th0, w, dtype = _common(targets_right, theta0, weights, base, mm_des)
     tl = V.points(targets_left, "targets_left")
     if tl.shape != tr.shape:
         raise ShapeError(f"targets_left: shape {tl.shape} differs from targets_right {tr.shape}")
     if tables is None:
-        tables = (reach_table(robot, "right"), reach_table(robot, "left"))
-    tables = tuple(tb.check(robot, h).astype(dtype) for tb, h in zip(tables, HANDS))
+        tables = (reach_table(base, "right"), reach_table(base, "left"))
+    tables = tuple(tb.check(base, h).astype(dtype) for tb, h in zip(tables, HANDS))
     mm = V.per_lane(mm_des, n, "mm_des", 2)
     V.positive(mm, "mm_des")
     rpy = np.stack([_orientation(None if orientations is None else np.asarray(orientations)[..., j, :], n, tables[j])

@@ -210,3 +210,10 @@ def test_two_hands_reach_with_one_posture(robot, small_table, small_table_left):
         assert _manipulability(np.asarray(sol.q_arm[0, j]), robot.arm_for(hand)) >= 0.04 * (1 - _MM_RTOL)
     # Symmetric targets and the default W_S3 = 100: no torso twist.
     assert abs(theta[2]) < 1e-6
+
+
+def test_float32_inputs_with_x64_enabled_accept_the_robots_table(robot, small_table):
+    """The table is keyed by the robot as given: float32 targets (a float32 cast of the robot) still match it."""
+    T = np.array([[-0.40, -0.25, 0.10]], np.float32)
+    sol = rj.select_postures(T, 0.04, robot, "right", table=small_table)
+    assert sol.theta.dtype == np.float32 and np.all(np.isfinite(np.asarray(sol.theta)))
