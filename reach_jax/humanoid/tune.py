@@ -1,0 +1,136 @@
+"""Balance gains for a humanoid's obstacle removal, tuned by gradient through the MJX rollout (optax).
+
+The parameters are the logs of the pole design (ω_n, ζ, ω_obs, ζ_obs, k_p, k_i)
+per plane, as for the pendulum (:mod:`reach_jax.balance.tune`). The loss is
+taken over a short window of the sequence (default: the lift and the carry,
+where the box loads the hand), after a prefix run with ``stop_gradient``:
+
+    L = mean over lanes and steps of relu(m* − margin)² / m*² + w_u · mean(u²) / u_max²,
+
+with margin the ZMP's distance inside the support polygon (m* = 4 cm) and u
+the controller's COM reference. Gradients by forward mode (``jax.jacfwd``):
+12 tangents, and the stock MJX solver's ``while_loop`` blocks reverse mode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from reach_jax._progress import progress_bar
+from reach_jax.balance.controller import DesignParams
+from reach_jax.balance.tune import _TUNED, design_to_params, params_to_design
+from reach_jax.errors import InvalidParameterError
+from reach_jax.humanoid import removal
+from reach_jax.linalg import full_precision
+
+
+@dataclasses.dataclass(frozen=True)
+class WindowLoss:
+    """Static settings of the tuning loss: the window (in motion segments) and the weights."""
+
+    start_segment: float = 2.0
+    segments: float = 1.5
+    margin: float = 0.04
+    w_u: float = 0.05
+
+
+@full_precision
+def loss(theta, sim, mx, keys_qpos, keys_ff, xy, masses, u_max, w: WindowLoss, prefix_theta=None):
+    """Mean window loss over lanes for log-design ``theta`` (12,). Pure.
+
+    The prefix before the window runs the design ``prefix_theta`` (default ``theta``), without gradient.
+    """
+    c = removal.controller(sim, params_to_design(theta, u_max))
+    pre = None if prefix_theta is None else removal.controller(sim, params_to_design(prefix_theta, u_max))
+    start = int(round((sim.options.settle + w.start_segment * sim.options.segment) / sim.dt))
+    length = int(round(w.segments * sim.options.segment / sim.dt))
+    tr = jax.vmap(lambda k, f, q, m: removal.window_trace(sim, mx, c, k, f, q, m, start, length, pre), (0, 0, 0, 0))(
+        keys_qpos, keys_ff, xy, masses
+    )
+    short = jax.nn.relu(w.margin - tr.margin) / w.margin
+    return jnp.mean(short**2) + w.w_u * jnp.mean((tr.u / u_max) ** 2)
+
+
+@functools.cache
+def _value_and_grad(sim, w: WindowLoss):
+    def vg(theta, mx, keys_qpos, keys_ff, xy, masses, u_max):
+        f = lambda th: loss(th, sim, mx, keys_qpos, keys_ff, xy, masses, u_max, w)  # noqa: E731
+        g, v = jax.jacfwd(lambda th: (f(th), f(th)), has_aux=True)(theta)
+        return v, g
+
+    return jax.jit(vg)
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneResult:
+    """Tuned design, the loss history per step, and the seconds spent (compile apart)."""
+
+    design: DesignParams
+    history: np.ndarray
+    seconds: float
+    compile_seconds: float
+
+
+def tune(
+    sim: removal.RemovalSim,
+    at,
+    masses,
+    steps: int = 10,
+    lr: float = 0.1,
+    init: DesignParams | None = None,
+    window: WindowLoss = WindowLoss(),
+    progress: bool = True,
+) -> TuneResult:
+    """Tune the balance design by adam on the window loss over boxes at (N, 2) ``at`` with ``masses`` (N,).
+
+    k_p is kept below 0.5/|D| (D the plant's ZMP feedthrough, eq. 3.2), where the
+    algebraic loop through the feedthrough would close; the best iterate is returned.
+    """
+    if steps < 1:
+        raise InvalidParameterError(f"steps={steps!r} must be at least 1")
+    at = np.atleast_2d(np.asarray(at, np.float64))
+    masses = np.broadcast_to(np.asarray(masses, np.float64), (at.shape[0],))
+    n = at.shape[0]
+    h = 2 * sim.scene.box_half[2]
+    keys = removal.key_postures(sim, np.concatenate([at, np.full((n, 1), h)], axis=1), masses)
+    ff = removal.key_feedforward(sim, keys.qpos, masses)
+    xy = sim.rig.to_world(np.concatenate([at, np.zeros((n, 1))], 1))[:, :2]
+    f32 = lambda a: jnp.asarray(a, removal.sim_dtype())  # noqa: E731
+    init = init or removal.design(sim)
+    u_max = f32(init.u_max)
+    theta = f32(design_to_params(init))
+    d_ft = max(abs(float(removal.controller(sim).plant_d.D[i])) for i in range(2))
+    lo = {"wn": 1.0, "zeta": 0.2, "wn_obs": 2.0, "zeta_obs": 0.2, "kp": 1e-4, "ki": 1e-3}
+    hi = {"wn": 60.0, "zeta": 2.0, "wn_obs": 150.0, "zeta_obs": 2.0, "kp": 0.5 / d_ft, "ki": 20.0}
+    lo = jnp.log(f32([lo[f] for f in _TUNED for _ in range(2)]))
+    hi = jnp.log(f32([hi[f] for f in _TUNED for _ in range(2)]))
+    theta = jnp.clip(theta, lo, hi)
+    args = (removal.mjx_model(sim), f32(keys.qpos), ff, f32(xy), f32(masses), u_max)
+    fn = _value_and_grad(sim, window)
+    t0 = time.perf_counter()
+    compiled = fn.lower(theta, *args).compile()
+    t_compile = time.perf_counter() - t0
+    opt = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(lr))
+    state = opt.init(theta)
+    history, best = [], (np.inf, theta)
+    t0 = time.perf_counter()
+    with progress_bar(steps, "tuning humanoid gains", enabled=progress) as bar:
+        for _ in range(steps):
+            v, g = compiled(theta, *args)
+            v = float(v)
+            history.append(v)
+            if np.isfinite(v) and v < best[0]:
+                best = (v, theta)
+            if not np.all(np.isfinite(np.asarray(g))):
+                break
+            upd, state = opt.update(g, state, theta)
+            theta = jnp.clip(optax.apply_updates(theta, upd), lo, hi)
+            bar.advance()
+    return TuneResult(params_to_design(best[1], u_max), np.array(history), time.perf_counter() - t0, t_compile)
