@@ -47,6 +47,10 @@ def _parser() -> argparse.ArgumentParser:
     mo.add_argument("--samples", type=int, default=11, help="time samples printed, ends included (default 11)")
     mo.add_argument("--plot", type=pathlib.Path, help="save manipulability and pelvis tasks over time (PNG)")
 
+    from reach_jax import _cli_humanoid
+
+    _cli_humanoid.add_parsers(sub)
+
     t = sub.add_parser("table", help="build (or load from cache) the reach table g of eq. 2.3")
     t.add_argument("--hand", default="right")
     t.add_argument("--out", type=pathlib.Path, help="also save it to this .npz")
@@ -529,9 +533,11 @@ def main(argv=None) -> int:
         enable_compilation_cache()  # a second call skips the compile (~25 s solve, ~1 min balance)
     try:
         from reach_jax import _cli_balance as cb
+        from reach_jax import _cli_humanoid as ch
 
         handlers = {"solve": _solve, "motion": _motion, "table": _table, "bench": _bench, "balance": cb.balance,
-                    "tune": cb.tune, "identify": cb.identify}  # fmt: skip
+                    "tune": cb.tune, "identify": cb.identify, "humanoid": ch.humanoid_cmd,
+                    "remove-obstacle": ch.remove_cmd}  # fmt: skip
         return handlers[args.cmd](args)
     except ReachJaxError as e:
         print(f"reach-jax: error: {e}", file=sys.stderr)
