@@ -23,10 +23,13 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     """(K, 2) counter-clockwise hull of (N, 2) points (Andrew's monotone chain)."""
     pts = sorted(map(tuple, np.round(points, 9)))
 
+    def cross(o, a, b):  # z of (a − o) × (b − o)
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
     def half(seq):
         out = []
         for p in seq:
-            while len(out) >= 2 and np.cross(np.subtract(out[-1], out[-2]), np.subtract(p, out[-2])) <= 0:
+            while len(out) >= 2 and cross(out[-2], out[-1], p) <= 0:
                 out.pop()
             out.append(p)
         return out

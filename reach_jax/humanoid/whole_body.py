@@ -249,9 +249,7 @@ def whole_body_posture(
     targets = jnp.asarray(targets, dtype)
     payload = jnp.asarray(validate.per_lane(payload, n, "payload"), dtype)
     validate.nonnegative(payload, "payload")
-    mx = _mjx_model(rg)
-    if theta.dtype == jnp.float64:
-        mx = jax.tree.map(lambda x: x.astype(jnp.float64) if jnp.issubdtype(x.dtype, jnp.floating) else x, mx)
+    mx = jax.tree.map(lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, _mjx_model(rg))
     return _batched(rg, hand, options)(mx, theta, q_arm, targets, payload)
 
 
