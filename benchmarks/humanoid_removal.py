@@ -44,14 +44,11 @@ def main(argv=None) -> dict:
     at = np.repeat(pos, len(args.masses), axis=0)
     masses = np.tile(np.asarray(args.masses), len(pos))
     n = at.shape[0]
-    h = 2 * sim.scene.box_half[2]
 
     t0 = time.perf_counter()
-    keys = removal.key_postures(sim, np.concatenate([at, np.full((n, 1), h)], axis=1), masses)
-    ff = removal.key_feedforward(sim, keys.qpos, masses)
+    keys, ff, xy = removal.prepare(sim, at, masses)
     t_keys = time.perf_counter() - t0
 
-    xy = sim.rig.to_world(np.concatenate([at, np.zeros((n, 1))], 1))[:, :2]
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     fn = removal._batched(sim)
 

@@ -524,6 +524,17 @@ class RemovalResult:
     sim: RemovalSim
 
 
+def prepare(sim: RemovalSim, at: np.ndarray, masses: np.ndarray, table=None):
+    """What a batch of boxes at (N, 2) floor points ``at`` (posture frame, m) with ``masses`` (N,) kg needs
+    before the rollout: ``(keys, feedforward (N, 7, nu), box xy (N, 2) in the world)``."""
+    n = at.shape[0]
+    grip = np.concatenate([at, np.full((n, 1), 2 * sim.scene.box_half[2])], axis=1)
+    keys = key_postures(sim, grip, masses, table)
+    ff = key_feedforward(sim, keys.qpos, masses)
+    xy = sim.rig.to_world(np.concatenate([at, np.zeros((n, 1))], axis=1))[:, :2]
+    return keys, ff, xy
+
+
 def remove_obstacles(
     robot: HumanoidModel,
     at,
@@ -554,15 +565,11 @@ def remove_obstacles(
     masses = np.broadcast_to(np.asarray(mass, np.float64), (n,)).copy()
     validate.positive(masses, "mass")
     sim = sim or make_sim(robot, hand, options)
-    h = 2 * sim.scene.box_half[2]
-    grip = np.concatenate([at, np.full((n, 1), h)], axis=1)
-    keys = key_postures(sim, grip, masses, table)
-    ff = key_feedforward(sim, keys.qpos, masses)
+    keys, ff, xy = prepare(sim, at, masses, table)
     if balance is not None:
         c = balance
     else:
         c = controller(sim, params) if params is not None else open_loop(sim)
-    xy = sim.rig.to_world(np.concatenate([at, np.zeros((n, 1))], axis=1))[:, :2]
     f32 = lambda a: jnp.asarray(a, sim_dtype())  # noqa: E731
     trace = _batched(sim)(mjx_model(sim), c, f32(keys.qpos), ff, f32(xy), f32(masses))
     tr = jax.tree.map(np.asarray, trace)

@@ -16,7 +16,7 @@ import numpy as np
 
 from reach_jax.errors import InvalidParameterError
 from reach_jax.humanoid.adapter import MjcfSource, _id, _kinematics, arm_chain, reference_frame, reference_qpos
-from reach_jax.robot import HumanoidModel, check_hand
+from reach_jax.robot import HumanoidModel
 
 
 def convex_hull(points: np.ndarray) -> np.ndarray:
@@ -127,9 +127,6 @@ class Rig:
     def to_world(self, p: np.ndarray) -> np.ndarray:
         """Posture-frame points (..., 3) to world points (origin on the floor below F)."""
         return np.asarray(p) + np.array([self.origin[0], self.origin[1], 0.0])
-
-    def mirror_joint_signs(self, hand: str) -> np.ndarray:
-        return self.arm_sign[check_hand(hand)]
 
 
 _RIGS: dict[str, Rig] = {}

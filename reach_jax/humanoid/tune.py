@@ -97,11 +97,7 @@ def tune(
         raise InvalidParameterError(f"steps={steps!r} must be at least 1")
     at = np.atleast_2d(np.asarray(at, np.float64))
     masses = np.broadcast_to(np.asarray(masses, np.float64), (at.shape[0],))
-    n = at.shape[0]
-    h = 2 * sim.scene.box_half[2]
-    keys = removal.key_postures(sim, np.concatenate([at, np.full((n, 1), h)], axis=1), masses)
-    ff = removal.key_feedforward(sim, keys.qpos, masses)
-    xy = sim.rig.to_world(np.concatenate([at, np.zeros((n, 1))], 1))[:, :2]
+    keys, ff, xy = removal.prepare(sim, at, masses)
     f32 = lambda a: jnp.asarray(a, removal.sim_dtype())  # noqa: E731
     init = init or removal.design(sim)
     u_max = f32(init.u_max)
