@@ -6,6 +6,6 @@ set -u
 out=${1:?usage: gpu_humanoid.sh OUTDIR}
 mkdir -p "$out"
 timeout "${BENCH_TIMEOUT:-560}" python3 benchmarks/humanoid_removal.py --positions 52 --masses 1 2 3 4 5 \
-    --controllers open-loop pi paper --repeat 2 --tune-steps "${TUNE_STEPS:-6}" --tune-lanes 8 \
+    --controllers open-loop pi damping paper --repeat 2 --tune-steps "${TUNE_STEPS:-6}" --tune-lanes 8 \
     --save "$out/humanoid_removal.json" 2>&1 | grep -v -e "^Failed to import"
 echo "exit ${PIPESTATUS[0]} after ${SECONDS}s"

@@ -91,6 +91,7 @@ def main(argv=None) -> dict:
         "sim_seconds": sim.options.duration,
         "key_postures_s": t_keys,
         "key_posture_status_ok": float(np.mean(np.isin(keys.status, (0, 1)))),
+        "identified": [dataclasses.asdict(f) for f in sim.fits],
         "controllers": {},
         "environment": environment(),
         "options": dataclasses.asdict(sim.options),

@@ -27,8 +27,9 @@ def add_parsers(sub) -> None:
     r.add_argument("--mass", type=float, default=3.0, help="box mass (kg), default 3")
     r.add_argument("--hand", choices=("right", "left"), default="right")
     r.add_argument("--segment", type=float, default=1.5, help="seconds per motion segment (default 1.5)")
-    r.add_argument("--controller", choices=("open-loop", "pi", "paper"), default="open-loop",
-                   help="balance correction (default open-loop: the key postures' feedforward only)")  # fmt: skip
+    r.add_argument("--controller", choices=("open-loop", "pi", "damping", "paper"), default="paper",
+                   help="balance correction (default paper: the damping loop and PI of Fig. 10 on the "
+                        "identified plant; open-loop: the key postures' feedforward only)")  # fmt: skip
     r.add_argument("--frame", type=pathlib.Path, help="save one simulated frame, at the lift (PNG)")
     r.add_argument("--video", type=pathlib.Path, help="save the sequence as MP4 (or GIF)")
     r.add_argument("--plot", type=pathlib.Path, help="save ZMP, margin and box height over time (PNG)")

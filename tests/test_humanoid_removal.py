@@ -32,8 +32,8 @@ def test_scene_keeps_only_floor_contacts_and_has_foot_sensors(sim):
     for side in ("left", "right"):
         assert f"{side}_foot_force" in names and f"{side}_foot_torque" in names
     assert sim.sensor_adr.size == 4
-    # the stiffened ankles make the compliant pendulum of eq. 3.1 stand: K > m g l
-    assert all(float(p.K) > float(p.m) * 9.81 * float(p.l) for p in sim.plant)
+    # the identified plants are stable pendulums (K > m g l, eq. 3.1): a > ω_n² means g/l > 0
+    assert all(f.a > f.wn**2 and f.wn > 0 for f in sim.fits)
 
 
 def test_sensor_zmp_matches_the_com_when_standing_still(sim):

@@ -58,6 +58,9 @@ class MjcfSource:
         arm_right, arm_left: the 7 arm joint names, shoulder to wrist.
         palm: (right, left) palm site names: the point that reaches the target.
         waist: joint names zeroed at the reference pose (waist yaw/roll/pitch).
+        hip_roll: (left, right) hip-roll joint names: the balance controller's lateral
+            lean moves them opposite to the ankle rolls (the legs' parallelogram); empty:
+            the ankle rolls alone.
         extra_sites: ``(site, body, (x, y, z))`` sites added on load, for
             models without a palm site (position in the body's frame, metres).
     """
@@ -75,6 +78,7 @@ class MjcfSource:
     arm_left: tuple[str, ...]
     palm: tuple[str, str]
     waist: tuple[str, ...] = ()
+    hip_roll: tuple[str, ...] = ()
     extra_sites: tuple[tuple[str, str, tuple[float, float, float]], ...] = ()
 
     def arm(self, hand: str) -> tuple[str, ...]:

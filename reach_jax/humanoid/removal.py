@@ -28,8 +28,12 @@ rollout.
 The cooperative balancing controller (Fig. 10, :mod:`reach_jax.balance.controller`)
 runs every physics step on the ZMP measured by the soles' force/torque
 sensors (eq. 3.3) against the support polygon's centre, and moves the COM
-through the legs: its COM reference u (m) becomes ankle pitch and roll set
-point offsets −u_x/l and +u_y/l (the inclination set point of eq. 3.1).
+through the legs: its COM reference u (m) becomes set point offsets that
+lean the body by u/l (the inclination set point of eq. 3.1): ankle pitch
+for x, ankle roll with the opposite hip roll for y (:mod:`.identify`). It is
+designed on the robot's ZMP response identified at make time by step
+responses (:func:`reach_jax.humanoid.identify.identify`), not on the servo
+gains.
 """
 
 from __future__ import annotations
@@ -43,10 +47,10 @@ import mujoco
 import numpy as np
 
 from reach_jax.balance.controller import ControllerState, DesignParams, controller_step, design_gains
-from reach_jax.balance.plant import discretize, identified_fit, pendulum, state_space
 from reach_jax.balance.rollout import BalanceController
 from reach_jax.balance.zmp import zmp_from_sensors
 from reach_jax.humanoid.adapter import _id
+from reach_jax.humanoid.identify import Lean, PlaneFit, discrete_plants, identify, lean
 from reach_jax.humanoid.rig import Rig, polygon_margin, rig
 from reach_jax.humanoid.scene import SceneOptions, default_box_half, removal_model
 from reach_jax.linalg import full_precision
@@ -86,7 +90,12 @@ class RemovalOptions:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class RemovalSim:
-    """The scene and what the rollout needs about it (numpy; built once)."""
+    """The scene and what the rollout needs about it (numpy; built once).
+
+    ``lean`` maps the controller's COM reference to set point offsets; ``fits`` is the
+    (sagittal, lateral) ZMP response identified on the standing robot (:mod:`.identify`),
+    the plant the controller is designed on.
+    """
 
     rig: Rig
     m: mujoco.MjModel
@@ -102,7 +111,8 @@ class RemovalSim:
     roll_act: np.ndarray
     sensor_adr: np.ndarray
     l: float
-    plant: tuple
+    lean: Lean
+    fits: tuple[PlaneFit, PlaneFit]
 
     @property
     def dt(self) -> float:
@@ -133,16 +143,17 @@ def make_sim(
     for side in ("left", "right"):
         for kind in ("force", "torque"):
             sens.append(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{side}_foot_{kind}")])
+    hip_roll = np.array([int(np.flatnonzero(act_j == _id(m, "joint", j))[0]) for j in src.hip_roll], int)
     d = mujoco.MjData(m)
-    d.qpos[:] = np.concatenate([rg.qpos_home, [9.0, 9.0, scene.box_half[2], 1, 0, 0, 0]])
+    qpos0 = np.concatenate([rg.qpos_home, [9.0, 9.0, scene.box_half[2], 1, 0, 0, 0]])
+    d.qpos[:] = qpos0
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
     ankle_z = float(np.mean([d.xanchor[_id(m, "joint", j)][2] for j in src.ankle_pitch]))
     l = float(d.subtree_com[rg.root_body][2] - ankle_z)
+    lean_ = lean(m, d, pitch, roll, hip_roll, l)
     mass = float(robot.m_total) + scene.box_mass
-    K = [2 * scene.ankle_kp, 2 * scene.ankle_kp]
-    b = [2 * scene.ankle_kv, 2 * scene.ankle_kv]
-    plant = tuple(pendulum(K[i], b[i], mass, l) for i in range(2))
+    fits = identify(m, qpos0, qpos0[act_qadr], lean_, np.array(sens), rg.foot_sites, mass)
     return RemovalSim(
         rig=rg,
         m=m,
@@ -158,15 +169,22 @@ def make_sim(
         roll_act=roll,
         sensor_adr=np.array(sens),
         l=l,
-        plant=plant,
+        lean=lean_,
+        fits=fits,
     )
 
 
 def design(
-    sim: RemovalSim, kp: float = 0.05, ki: float = 0.7, zeta: float = 0.7, obs_factor: float = 3.0
+    sim: RemovalSim, kp: float = 0.0, ki: float = 0.2, zeta: float = 0.7, obs_factor: float = 3.0
 ) -> DesignParams:
-    """The paper-style pole design (as :func:`reach_jax.balance.tune.paper_design`) on this robot's plant."""
-    wn = np.array([float(identified_fit(p)[1]) for p in sim.plant])
+    """The Fig. 10 pole design on the identified plant: the closed-loop pair at the plant's own ω_n with
+    damping ``zeta``, the observer ``obs_factor`` times faster, and the PI ZMP gains ``kp``, ``ki``.
+
+    The defaults were chosen on the G1 over 20 boxes (1–5 kg, CPU MJX): the damping loop raises the
+    success from 50 % (open loop) to 60 %, k_i 0.2 on top to 65 %; k_i ≥ 1, ζ 1 or the PI without the
+    damping loop make it fall (the ZMP compensator alone excites the 1.2 Hz sway, ξ 0.07).
+    """
+    wn = np.array([f.wn for f in sim.fits])
     two = lambda v: jnp.asarray(np.broadcast_to(np.asarray(v, float), (2,)))  # noqa: E731
     return DesignParams(
         wn=two(wn), zeta=two(zeta), wn_obs=two(obs_factor * wn), zeta_obs=two(0.7), kp=two(kp), ki=two(ki),
@@ -175,9 +193,9 @@ def design(
 
 
 def controller(sim: RemovalSim, params: DesignParams | None = None) -> BalanceController:
-    """Discrete plants (ZOH at the physics step) and Ackermann gains of ``params`` (default :func:`design`)."""
-    ds = [discretize(state_space(p), sim.dt) for p in sim.plant]
-    pd = jax.tree.map(lambda *xs: jnp.stack(xs), *ds)
+    """Discrete identified plants (ZOH at the physics step) and Ackermann gains of ``params`` (default
+    :func:`design`)."""
+    pd = discrete_plants(sim.fits, sim.dt)
     return BalanceController(pd, design_gains(pd, params or design(sim)))
 
 
@@ -194,17 +212,20 @@ def pi_only(sim: RemovalSim, kp: float, ki: float) -> BalanceController:
     return BalanceController(c.plant_d, dataclasses.replace(g, K=g.K * 0, L=g.L * 0, kp=z + kp, ki=z + ki))
 
 
-CONTROLLERS = ("open-loop", "pi", "paper")
+CONTROLLERS = ("open-loop", "pi", "damping", "paper")
 
 
 def named_controller(sim: RemovalSim, name: str) -> BalanceController:
-    """``open-loop``, ``pi`` (k_p 0.02, k_i 1.0) or ``paper`` (the pole design of :func:`design`)."""
+    """``open-loop``; ``pi`` (the PI compensator alone, k_i 0.3); ``damping`` (observer and damping loop,
+    no PI); ``paper`` (damping loop and PI, :func:`design`'s defaults: the cooperative controller of Fig. 10)."""
     from reach_jax.errors import UnknownNameError
 
     if name == "open-loop":
         return open_loop(sim)
     if name == "pi":
-        return pi_only(sim, 0.02, 1.0)
+        return pi_only(sim, 0.0, 0.3)
+    if name == "damping":
+        return controller(sim, design(sim, ki=0.0))
     if name == "paper":
         return controller(sim)
     raise UnknownNameError(f"unknown controller {name!r}: expected one of {CONTROLLERS}")
@@ -264,9 +285,11 @@ def key_postures(sim: RemovalSim, grip, box_mass=0.0, table=None, progress: bool
 # ----------------------------------------------------------------------------- static feedforward
 
 
-LOADED = (0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0)
-"""Keys at which the hand carries the box: lifted at 3, carried at 4, still held at 5 where it is set down
-(the grasp opens there, and the feedforward unloads during the withdrawal 5 → 6)."""
+LOADED = (0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0)
+"""Keys at which the hand carries the box: lifted at 3, carried at 4. Key 5 (set down) is balanced for the
+box resting on the floor: the load leaves the hand at touchdown, at the end of the blend 4 → 5, and a key 5
+still leaning against the box's weight tipped the G1 backward after the release (CPU MJX, 15 boxes: 40 %
+success, against 67 % with key 5 unloaded; half a load at key 5: 47 %)."""
 
 
 @full_precision
@@ -408,9 +431,8 @@ def _simulator(sim: RemovalSim, mx, keys_qpos, keys_ff, box_xy, box_mass):
     support = jnp.asarray(rg.support, dtype)
     centre = jnp.mean(support, axis=0)
     palm_site, grip_site = rg.palm_site[sim.hand], sim.grip_site
-    l = jnp.asarray(sim.l, dtype)
+    lean_m = jnp.asarray(sim.lean.matrix, dtype)
     dt = sim.dt
-    pitch, roll = jnp.asarray(sim.pitch_act), jnp.asarray(sim.roll_act)
 
     def zmp_of(d):
         sd = jnp.stack([d.sensordata[a : a + 3] for a in sim.sensor_adr]).reshape(2, 2, 3)
@@ -423,9 +445,9 @@ def _simulator(sim: RemovalSim, mx, keys_qpos, keys_ff, box_xy, box_mass):
         u, cs = controller_step(ctrl.plant_d, ctrl.gains, cs, (zmp - centre).astype(dtype))
         u, cs = u.astype(dtype), jax.tree.map(lambda x: x.astype(dtype), cs)  # x64 on, float32 lanes
         ref, gate = schedule(sim, t, keys_ctrl)
-        # the COM reference u moves the inclination set point of eq. 3.1 by u / l through the ankles: a
-        # positive ankle-pitch offset leans the body back (tests/test_humanoid_removal.py checks the sign)
-        ref = ref.at[pitch].add(-u[0] / l).at[roll].add(u[1] / l)
+        # the COM reference u moves the inclination set point of eq. 3.1 by u / l (identify.lean; the
+        # signs are checked by tests/test_humanoid_removal.py)
+        ref = ref + lean_m @ u
         palm, grip = d.site_xpos[palm_site], d.site_xpos[grip_site]
         rel = palm - grip
         f = gate * (o.grip_k * rel + o.grip_c * (rel - rel_prev) / dt)
@@ -548,10 +570,9 @@ def remove_obstacles(
 ) -> RemovalResult:
     """Run the removal sequence for boxes at (N, 2) floor points ``at`` (posture frame, m), masses (N,) kg.
 
-    The balance correction is ``balance`` if given, else the pole design ``params`` if given, else none
-    (:func:`open_loop`: the key postures with their static feedforward), which is what works best on the G1
-    so far; the cooperative controller of Fig. 10 designed on the one-joint model destabilises it
-    (``benchmarks/RESULTS.md``).
+    The balance correction is ``balance`` if given, else the pole design ``params`` if given, else the
+    cooperative controller of Fig. 10 (:func:`controller` with :func:`design`'s defaults) on the plant
+    identified for this robot (``sim.fits``). :func:`open_loop` is the baseline without correction.
     """
     from reach_jax import validate
 
@@ -569,7 +590,7 @@ def remove_obstacles(
     if balance is not None:
         c = balance
     else:
-        c = controller(sim, params) if params is not None else open_loop(sim)
+        c = controller(sim, params)
     f32 = lambda a: jnp.asarray(a, sim_dtype())  # noqa: E731
     trace = _batched(sim)(mjx_model(sim), c, f32(keys.qpos), ff, f32(xy), f32(masses))
     tr = jax.tree.map(np.asarray, trace)

@@ -32,6 +32,7 @@ def g1_source() -> MjcfSource:
         arm_left=tuple(f"left_{j}_joint" for j in arm),
         palm=("right_palm", "left_palm"),
         waist=("waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint"),
+        hip_roll=("left_hip_roll_joint", "right_hip_roll_joint"),
     )
 
 
@@ -52,6 +53,7 @@ def apollo_source() -> MjcfSource:
         arm_left=tuple(f"l_{j}" for j in arm),
         palm=("r_palm", "l_palm"),
         waist=("torso_yaw", "torso_roll", "torso_pitch"),
+        hip_roll=("l_hip_aa", "r_hip_aa"),
         # Apollo has no palm site: the centre of the hand-plate collision box.
         extra_sites=(
             ("r_palm", "r_wrist_pitch_link", (0.0075, 0.025, -0.112)),
