@@ -1,6 +1,4 @@
-"""The obstacle-removal scene and a short MJX rollout of the sequence on the G1 (CI-sized)."""
-
-import dataclasses
+"""The obstacle-removal scene and the MJX removal sequence on the G1 (CI-sized)."""
 
 import numpy as np
 import pytest
@@ -110,19 +108,20 @@ def test_key_targets_follow_the_sequence(sim):
     assert k[4, 2] == pytest.approx(grip[0, 2])
 
 
-def test_removal_rollout_runs_and_logs(sim):
-    """A short MJX rollout (the reach and grasp, 1.6 s): finite logs, feet down, the ZMP measured and inside."""
+def test_removal_sequence_removes_a_3kg_box(sim):
+    """The whole sequence (10.9 s, MJX) for a nominal 3 kg box with the default cooperative controller: the box
+    is lifted and ends outside the path, the robot stands, its feet stay down, the ZMP stays inside the feet."""
     from reach_jax.humanoid import removal
 
-    short = dataclasses.replace(sim, options=dataclasses.replace(sim.options, segment=0.3, settle=0.2))
-    res = removal.remove_obstacles(sim.rig.robot, [[0.30, -0.15]], [3.0], sim=short)
+    res = removal.remove_obstacles(sim.rig.robot, [[0.29, -0.11]], [3.0], sim=sim)
     tr = res.trace
-    assert tr.zmp.shape == (1, short.n_steps, 2) and tr.qpos.shape == (1, short.n_steps, sim.m.nq)
-    early = slice(0, int(0.6 / sim.dt))  # settle and reach: the robot must still stand there
-    assert np.all(np.isfinite(tr.zmp[0, early]))
-    assert np.all(tr.margin[0, early][tr.fz[0, early] > 100] > 0)
-    assert np.max(tr.foot_lift[0, early]) < 0.01
-    assert res.success.shape == (1,) and res.peak_zmp_margin.shape == (1,)
+    assert tr.zmp.shape == (1, sim.n_steps, 2) and tr.qpos.shape == (1, sim.n_steps, sim.m.nq)
+    assert np.all(np.isfinite(tr.zmp)) and np.all(np.isfinite(tr.u))
+    assert np.max(np.abs(tr.u)) > 1e-3  # the controller acted
+    assert not res.fell[0] and res.lifted[0] > 0.5 * sim.options.lift
+    assert res.max_foot_lift[0] < sim.options.foot_tol and res.max_slip[0] < sim.options.foot_tol
+    assert res.peak_zmp_margin[0] > 0.01
+    assert res.success[0]
 
 
 def test_remove_obstacles_bad_inputs(sim):

@@ -29,16 +29,18 @@ def test_window_loss_directional_derivative_matches_finite_differences():
     ff = np.asarray(removal.key_feedforward(sim, keys.qpos, masses), np.float64)
     xy = sim.rig.to_world(np.concatenate([at, [[0.0]]], 1))[:, :2]
     mx = removal.cast_model(removal.mjx_model(sim), jnp.float64)
-    init = removal.design(sim)
+    init = removal.design(sim, kp=0.01)  # log-parameters: k_p > 0
     theta = jnp.asarray(design_to_params(init), jnp.float64)
     u_max = jnp.asarray(init.u_max, jnp.float64) * 0 + 0.2  # a wide bound: no saturation inside the window
     w = dataclasses.replace(ht.WindowLoss(), start_segment=0.0, segments=0.96)  # 12 steps of 4 ms after the settle
     f64 = lambda a: jnp.asarray(a, jnp.float64)  # noqa: E731
     args = (sim, mx, f64(keys.qpos), f64(ff), f64(xy), f64(masses), u_max, w)
-    f = jax.jit(lambda th: ht.loss(th, *args, prefix_theta=theta))  # the prefix held, as the derivative holds it
+    # one compiled function serves both sides (the compile is most of this test's time): the primal and the
+    # forward-mode tangent of the loss with the prefix held at ``prefix``
+    jvp = jax.jit(lambda th, prefix, v: jax.jvp(lambda t: ht.loss(t, *args, prefix_theta=prefix), (th,), (v,)))
     v = jnp.asarray(np.random.default_rng(0).normal(size=12))
-    _, dv = jax.jit(lambda th: jax.jvp(lambda t: ht.loss(t, *args), (th,), (v,)))(theta)
+    _, dv = jvp(theta, theta, v)
     eps = 1e-5
-    fd = (f(theta + eps * v) - f(theta - eps * v)) / (2 * eps)
+    fd = (jvp(theta + eps * v, theta, v)[0] - jvp(theta - eps * v, theta, v)[0]) / (2 * eps)
     assert np.isfinite(float(dv)) and abs(float(dv)) > 0
     assert float(dv) == pytest.approx(float(fd), rel=1e-4, abs=1e-9)
