@@ -64,6 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--batch", type=int, nargs="+", help="batch sizes (posture, full, rollout); default per benchmark")
     b.add_argument("--dtype", choices=["float32", "float64"], default="float32")
     b.add_argument("--device", choices=["cpu", "gpu"], help="run on this JAX backend (default: JAX's default)")
+    b.add_argument("--devices", help="posture, rollout: split the batch over 1, 2, 4, … local devices up to N "
+                                     "('all' or N); report throughput and scaling efficiency per count")  # fmt: skip
     b.add_argument("--repeat", type=int, help="timed calls per figure (default 5 posture/full, 3 others)")
     b.add_argument("--output", choices=["text", "json"], default="text", help="json: the results on stdout")
     b.add_argument("--save", type=pathlib.Path, help="also write the JSON results to this file")
@@ -461,6 +463,8 @@ def _bench(args) -> int:
         raise CLIError(f"--duration {args.duration}: must be positive")
     whats = suite.BENCHMARKS if args.what == "all" else (args.what,)
     results = {}
+    if args.devices is not None:
+        return _bench_devices(args, log)
     for what in whats:
         if len(whats) > 1:
             log(f"== bench {what}{' (quick)' if args.quick else ''}")
@@ -475,6 +479,37 @@ def _bench(args) -> int:
     if args.plot is not None and args.what != "energy":
         suite.plot_scaling({"": results}, args.plot)
         log(f"wrote {args.plot}")
+    if args.save is not None:
+        args.save.write_text(json.dumps(out, indent=2))
+        log(f"wrote {args.save}")
+    if args.output == "json":
+        print(json.dumps(out, indent=2))
+    for p in problems:
+        print(f"reach-jax bench: check failed: {p}", file=sys.stderr)
+    return 1 if problems else 0
+
+
+def _bench_devices(args, log) -> int:
+    import jax
+
+    from reach_jax.bench import scaling
+
+    if args.what not in ("posture", "rollout"):
+        raise CLIError(f"--devices: only posture and rollout are sharded, not {args.what!r}")
+    n = len(jax.local_devices())
+    if args.devices != "all" and not (args.devices.isdigit() and 1 <= int(args.devices) <= n):
+        raise CLIError(f"--devices {args.devices}: expected 'all' or a count from 1 to {n} (local devices)")
+    top = n if args.devices == "all" else int(args.devices)
+    batch = (args.batch or [1_000_000 if args.what == "posture" else 1024])[0]
+    log(f"== bench {args.what} over 1..{top} of {n} local device(s), batch {batch}")
+    res = scaling.bench_devices(args.what, batch, repeat=args.repeat or 3, counts=scaling.device_counts(top),
+                                duration=args.duration or 0.1, dtype=args.dtype, log=log)  # fmt: skip
+    for r in res["rows"]:
+        log(f"  {r['devices']:>3} device(s)  {r['per_s']:.3g} {r['unit']}  efficiency {r['efficiency']:.2f}")
+    problems = scaling.check(res)
+    argv = [pathlib.Path(a).name if pathlib.Path(a).is_absolute() else a for a in sys.argv[1:]]  # no local paths
+    out = {"command": "reach-jax " + " ".join(argv) if argv else None, "results": {f"{args.what}-devices": res},
+           "problems": problems}  # fmt: skip
     if args.save is not None:
         args.save.write_text(json.dumps(out, indent=2))
         log(f"wrote {args.save}")

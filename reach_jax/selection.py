@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax import sharding
 from reach_jax import validate as V
 from reach_jax.arm import ArmIKOptions, best_of_seeds, reach_rotation, seed_configs
 from reach_jax.errors import ShapeError
@@ -24,6 +25,7 @@ from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
 from reach_jax.linalg import full_precision
 from reach_jax.posture import energy_term, total_objective
 from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
+from reach_jax.sharding import Devices
 from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis, needs_fallback
 from reach_jax.status import Status
 from reach_jax.table import ReachTable, lookup_l0, nearest_q, reach_table
@@ -376,6 +378,7 @@ def solve_pelvis(
     hand: Hand = "right",
     options: SolverOptions | None = None,
     payload=None,
+    devices: Devices = None,
 ) -> PostureSolution:
     """Batched reduced solve with explicit l0 (eq. 2.7–2.12, bounded).
 
@@ -389,6 +392,8 @@ def solve_pelvis(
             selects the energy-optimal posture (§2.3).
         payload: scalar or (N,) kg in the hand (≥ 0), for the energy
             objective; default 0.
+        devices: split the batch over several devices (``"all"``, a count,
+            devices or a mesh; :mod:`reach_jax.sharding`); default the default device.
 
     Eager and not traceable (the fallback start re-runs failed lanes on the
     host). For derivatives of the posture, use :func:`solve_pelvis_one` under
@@ -404,9 +409,10 @@ def solve_pelvis(
     to = functools.partial(V.to_jax, dtype=dtype)
     args = [to(t), to(l0a), to(th0), to(w), to(_payload(payload, n))]
     options = options or SolverOptions()
+    sharding.resolve_devices(devices)  # bad names raise before any work
     if options.starts == 1 or not host_fallback():
-        return _solve_pelvis_batch(*args, robot, hand, options)
-    sol = _solve_pelvis_batch(*args, robot, hand, dataclasses.replace(options, starts=1))
+        return sharding.call(_solve_pelvis_batch, args, (robot, hand, options), devices)
+    sol = sharding.call(_solve_pelvis_batch, args, (robot, hand, dataclasses.replace(options, starts=1)), devices)
     return _fallback_start(sol, args, robot, hand, options)
 
 
@@ -475,6 +481,7 @@ def select_postures(
     ik_options: ArmIKOptions | None = None,
     mm_rtol: float = 0.02,
     payload=None,
+    devices: Devices = None,
 ) -> PostureSolution:
     """Batched full posture selection (paper Fig. 4 plus arm IK), jitted.
 
@@ -489,8 +496,10 @@ def select_postures(
         theta0, weights, payload: as in :func:`solve_pelvis`.
         options: solver settings, including the objective (displacement or energy).
         mm_rtol: converged lanes have mm ≥ mm_des·(1 − mm_rtol).
+        devices: split the batch over several devices (:mod:`reach_jax.sharding`).
     """
     check_hand(hand)
+    sharding.resolve_devices(devices)
     base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
     robot, t, n, th0, w, dtype = _common(targets, theta0, weights, base, mm_des)
     table = (table if table is not None else reach_table(base, hand)).check(base, hand).astype(dtype)
@@ -498,10 +507,12 @@ def select_postures(
     V.positive(mm, "mm_des")
     rpy = _orientation(orientation, n, table)
     to = functools.partial(V.to_jax, dtype=dtype)
-    return _select_batch(
-        to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n)), robot, table, hand,
-        options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol),
-    )  # fmt: skip
+    return sharding.call(
+        _select_batch,
+        [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))],
+        (robot, table, hand, options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol)),
+        devices,
+    )
 
 
 def select_postures_two_hands(

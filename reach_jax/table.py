@@ -23,12 +23,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax import sharding
 from reach_jax.arm import ArmIKOptions, best_of_seeds
 from reach_jax.cache import cache_dir
 from reach_jax.errors import TableError
 from reach_jax.kinematics import rot_xyz
 from reach_jax.linalg import full_precision
 from reach_jax.robot import Hand, HumanoidModel, check_hand
+from reach_jax.sharding import Devices
 
 TABLE_VERSION = 1
 DEFAULT_DISTANCES = tuple(np.round(np.arange(0.20, 0.7401, 0.02), 4).tolist())
@@ -125,9 +127,14 @@ def build_table(
     angles=DEFAULT_ANGLES,
     chunk: int = 2048,
     progress: bool = True,
+    devices: Devices = None,
 ) -> ReachTable:
-    """Build the reach table by one jitted, vmapped computation over all cells (chunked for progress)."""
+    """Build the reach table by one jitted, vmapped computation over all cells (chunked for progress).
+
+    ``devices`` splits each chunk over several devices (:mod:`reach_jax.sharding`).
+    """
     check_hand(hand)
+    sharding.resolve_devices(devices)
     arm = robot.arm_for(hand)
     d = np.asarray(default_distances(robot) if distances is None else distances, np.float32)
     a = np.asarray(angles, np.float32)
@@ -143,7 +150,9 @@ def build_table(
 
     with progress_bar(total=n, description=f"reach table ({hand})", enabled=progress) as bar:
         for s in range(0, n + pad, chunk):
-            mm, q = cell(jnp.asarray(rpy[s : s + chunk]), jnp.asarray(ls[s : s + chunk]), arm32)
+            mm, q = sharding.call(
+                cell, [jnp.asarray(rpy[s : s + chunk]), jnp.asarray(ls[s : s + chunk])], [arm32], devices
+            )
             mms.append(np.asarray(mm))
             qs.append(np.asarray(q))
             bar.advance(min(chunk, n - s))
@@ -207,6 +216,7 @@ def reach_table(
     angles=DEFAULT_ANGLES,
     cache: bool = True,
     progress: bool = True,
+    devices: Devices = None,
 ) -> ReachTable:
     """The reach table for ``robot`` and ``hand``: loaded from the on-disk cache or built and cached.
 
@@ -222,7 +232,7 @@ def reach_table(
             return load_table(path).check(robot, hand)
         except TableError:
             pass  # stale or corrupt: rebuild below
-    table = build_table(robot, hand, distances, angles, progress=progress)
+    table = build_table(robot, hand, distances, angles, progress=progress, devices=devices)
     if cache:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")

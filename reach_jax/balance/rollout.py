@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax import sharding
 from reach_jax.balance.controller import ControllerGains, ControllerState, controller_step, validate_gains
 from reach_jax.balance.model import BalanceSim, import_mjx
 from reach_jax.balance.plant import StateSpace, discretize, state_space
@@ -32,6 +33,7 @@ from reach_jax.balance.scenario import Scenario, hand_force
 from reach_jax.balance.zmp import zmp_of_data
 from reach_jax.errors import InvalidParameterError, ShapeError
 from reach_jax.linalg import full_precision
+from reach_jax.sharding import Devices
 
 DECIMATION = 2
 """Default physics steps per control tick: 2 ms physics, a 4 ms (250 Hz) controller."""
@@ -178,6 +180,7 @@ def rollout(
     duration: float,
     decimation: int = DECIMATION,
     chunk: int | None | str = "auto",
+    devices: Devices = None,
 ) -> Trajectory:
     """Roll out a batch of scenarios (leading axis of ``scenarios``) for ``duration`` seconds.
 
@@ -187,7 +190,10 @@ def rollout(
     than ``chunk`` lanes run as equal chunks of one compiled shape (the last one
     padded by repeating its final lane, the padding dropped); ``chunk=None``
     runs the whole batch in one call; ``"auto"`` chunks on the CPU only (:data:`CHUNK`).
+    ``devices`` splits each call's lanes over several devices (:mod:`reach_jax.sharding`; ``chunk``
+    then counts lanes per call over all devices).
     """
+    sharding.resolve_devices(devices)
     if not isinstance(decimation, int) or decimation < 1:
         raise InvalidParameterError(f"decimation={decimation!r} must be a positive integer")
     validate_gains(controller.gains, sim.dt * decimation)
@@ -203,8 +209,13 @@ def rollout(
     chunk = resolve_chunk(chunk)
     n_ticks = n_ticks_for(sim, duration, decimation)
     n = scenarios.batch_shape[0]
+
+    def batch(part):
+        run = lambda s, mx, c: _rollout_batch(sim, mx, c, s, n_ticks, decimation)  # noqa: E731
+        return sharding.call(run, [part], [sim.mjx_model, controller], devices)
+
     if chunk is None or n <= chunk:
-        traj = _rollout_batch(sim, sim.mjx_model, controller, scenarios, n_ticks, decimation)
+        traj = batch(scenarios)
     else:
         pad = (-n) % chunk
         idx = np.concatenate([np.arange(n), np.full(pad, n - 1)])
@@ -212,6 +223,6 @@ def rollout(
         for start in range(0, n + pad, chunk):
             sl = idx[start : start + chunk]
             part = jax.tree.map(lambda x, sl=sl: x[sl], scenarios)
-            parts.append(_rollout_batch(sim, sim.mjx_model, controller, part, n_ticks, decimation))
+            parts.append(batch(part))
         traj = jax.tree.map(lambda *xs: jnp.concatenate(xs)[:n], *parts)
     return jax.tree.map(lambda x: x[0], traj) if single else traj
