@@ -461,10 +461,10 @@ def _bench(args) -> int:
         raise CLIError("--batch: batch sizes must be positive")
     if args.duration is not None and not args.duration > 0:
         raise CLIError(f"--duration {args.duration}: must be positive")
-    whats = suite.BENCHMARKS if args.what == "all" else (args.what,)
-    results = {}
     if args.devices is not None:
         return _bench_devices(args, log)
+    whats = suite.BENCHMARKS if args.what == "all" else (args.what,)
+    results = {}
     for what in whats:
         if len(whats) > 1:
             log(f"== bench {what}{' (quick)' if args.quick else ''}")
@@ -474,11 +474,17 @@ def _bench(args) -> int:
             env = results[what]["env"]
             log("  " + ", ".join(f"{k} {env[k]}" for k in ("device", "jax", "mujoco", "date") if k in env))
     problems = [p for what, r in results.items() for p in suite.check(what, r)]
-    argv = [pathlib.Path(a).name if pathlib.Path(a).is_absolute() else a for a in sys.argv[1:]]  # no local paths
-    out = {"command": "reach-jax " + " ".join(argv) if argv else None, "results": results, "problems": problems}
     if args.plot is not None and args.what != "energy":
         suite.plot_scaling({"": results}, args.plot)
         log(f"wrote {args.plot}")
+    return _bench_report(args, results, problems, log)
+
+
+def _bench_report(args, results: dict, problems: list, log) -> int:
+    """Save (``--save``) and print (``--output json``) the results with the command, without local paths;
+    report the failed checks; exit status 1 if any."""
+    argv = [pathlib.Path(a).name if pathlib.Path(a).is_absolute() else a for a in sys.argv[1:]]  # no local paths
+    out = {"command": "reach-jax " + " ".join(argv) if argv else None, "results": results, "problems": problems}
     if args.save is not None:
         args.save.write_text(json.dumps(out, indent=2))
         log(f"wrote {args.save}")
@@ -506,18 +512,7 @@ def _bench_devices(args, log) -> int:
                                 duration=args.duration or 0.1, dtype=args.dtype, log=log)  # fmt: skip
     for r in res["rows"]:
         log(f"  {r['devices']:>3} device(s)  {r['per_s']:.3g} {r['unit']}  efficiency {r['efficiency']:.2f}")
-    problems = scaling.check(res)
-    argv = [pathlib.Path(a).name if pathlib.Path(a).is_absolute() else a for a in sys.argv[1:]]  # no local paths
-    out = {"command": "reach-jax " + " ".join(argv) if argv else None, "results": {f"{args.what}-devices": res},
-           "problems": problems}  # fmt: skip
-    if args.save is not None:
-        args.save.write_text(json.dumps(out, indent=2))
-        log(f"wrote {args.save}")
-    if args.output == "json":
-        print(json.dumps(out, indent=2))
-    for p in problems:
-        print(f"reach-jax bench: check failed: {p}", file=sys.stderr)
-    return 1 if problems else 0
+    return _bench_report(args, {f"{args.what}-devices": res}, scaling.check(res), log)
 
 
 def _batches_for(what: str, args):
