@@ -272,17 +272,29 @@ def tune(
     lo = jnp.log(jnp.asarray([BOUNDS[f][0] for f in _TUNED for _ in range(2)], dtype))
     hi = jnp.log(jnp.asarray([BOUNDS[f][1] for f in _TUNED for _ in range(2)], dtype))
     theta = jnp.clip(theta, lo, hi)
-    state = opt.init(theta)
     args = (sim, sim.mjx_model, train, n_ticks, decimation, u_max, weights)
     t0 = time.perf_counter()
     compiled = _value_and_grad.lower(theta, *args).compile()
     t_compile = time.perf_counter() - t0
-    call = lambda th: compiled(th, sim.mjx_model, train, u_max)  # noqa: E731
+    best, history, seconds = descend(
+        lambda th: compiled(th, sim.mjx_model, train, u_max), theta, opt, lo, hi, steps, "tuning gains", progress
+    )
+    design = params_to_design(best, u_max)
+    return TuneResult(design, design_controller(sim, design, decimation), history, seconds, t_compile)
+
+
+def descend(value_and_grad, theta, opt, lo, hi, steps: int, description: str, progress: bool = True):
+    """``steps`` optax steps of ``opt`` on ``value_and_grad(θ) → (loss, grad)``, θ clipped to [lo, hi].
+
+    Stops early at a non-finite gradient. Returns ``(best θ, loss history (numpy), seconds)``: the
+    iterate of the lowest finite loss seen.
+    """
+    state = opt.init(theta)
     history, best = [], (np.inf, theta)
     t0 = time.perf_counter()
-    with progress_bar(steps, "tuning gains", enabled=progress) as bar:
+    with progress_bar(steps, description, enabled=progress) as bar:
         for _ in range(steps):
-            v, g = call(theta)
+            v, g = value_and_grad(theta)
             v = float(v)
             history.append(v)
             if np.isfinite(v) and v < best[0]:
@@ -292,9 +304,7 @@ def tune(
             upd, state = opt.update(g, state, theta)
             theta = jnp.clip(optax.apply_updates(theta, upd), lo, hi)
             bar.advance()
-    seconds = time.perf_counter() - t0
-    design = params_to_design(best[1], u_max)
-    return TuneResult(design, design_controller(sim, design, decimation), np.array(history), seconds, t_compile)
+    return best[1], np.array(history), time.perf_counter() - t0
 
 
 def evaluate(

@@ -23,9 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from reach_jax._progress import progress_bar
 from reach_jax.balance.controller import DesignParams
-from reach_jax.balance.tune import _TUNED, design_to_params, params_to_design
+from reach_jax.balance.tune import _TUNED, descend, design_to_params, params_to_design
 from reach_jax.errors import InvalidParameterError
 from reach_jax.humanoid import removal
 from reach_jax.linalg import full_precision
@@ -114,19 +113,6 @@ def tune(
     compiled = fn.lower(theta, *args).compile()
     t_compile = time.perf_counter() - t0
     opt = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(lr))
-    state = opt.init(theta)
-    history, best = [], (np.inf, theta)
-    t0 = time.perf_counter()
-    with progress_bar(steps, "tuning humanoid gains", enabled=progress) as bar:
-        for _ in range(steps):
-            v, g = compiled(theta, *args)
-            v = float(v)
-            history.append(v)
-            if np.isfinite(v) and v < best[0]:
-                best = (v, theta)
-            if not np.all(np.isfinite(np.asarray(g))):
-                break
-            upd, state = opt.update(g, state, theta)
-            theta = jnp.clip(optax.apply_updates(theta, upd), lo, hi)
-            bar.advance()
-    return TuneResult(params_to_design(best[1], u_max), np.array(history), time.perf_counter() - t0, t_compile)
+    best, history, seconds = descend(lambda th: compiled(th, *args), theta, opt, lo, hi, steps,
+                                     "tuning humanoid gains", progress)  # fmt: skip
+    return TuneResult(params_to_design(best, u_max), history, seconds, t_compile)
