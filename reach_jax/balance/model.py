@@ -20,23 +20,17 @@ gradients through a box foot broke when contact changed (MJX notes).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
-import io
 
 import mujoco
 import numpy as np
 
+from reach_jax import _mjx
 from reach_jax.balance.plant import GRAVITY, PendulumParams, from_identified, pendulum
 from reach_jax.errors import InvalidParameterError
 
-
-def import_mjx():
-    """``mujoco.mjx``, imported with its "Failed to import warp" stdout chatter swallowed (keeps --json clean)."""
-    with contextlib.redirect_stdout(io.StringIO()):
-        from mujoco import mjx
-    return mjx
+import_mjx = _mjx.mjx  # the one place mujoco.mjx is imported (keeps --json stdout clean)
 
 
 @dataclasses.dataclass(frozen=True)

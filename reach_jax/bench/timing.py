@@ -115,7 +115,9 @@ def environment() -> dict:
     try:
         from importlib.metadata import version
 
-        from mujoco import mjx  # noqa: F401
+        from reach_jax._mjx import mjx
+
+        mjx()
 
         mjx_v = version("mujoco-mjx")
     except Exception:  # noqa: BLE001 - optional

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from reach_jax import _mjx
 from reach_jax.humanoid.rig import Rig, polygon_margin, rig
 from reach_jax.kinematics import arm_fk, pelvis_rotation
 from reach_jax.linalg import full_precision
@@ -137,7 +138,7 @@ def whole_body_one(rg: Rig, mx, theta, q_arm, target, hand: str = "right", optio
     ``payload`` (kg) held at the palm joins the COM task: the COM of robot and
     payload goes over the support polygon's centre.
     """
-    from mujoco import mjx
+    mjx = _mjx.mjx()
 
     check_hand(hand)
     dtype = theta.dtype
@@ -214,7 +215,7 @@ def _batched(rg: Rig, hand: str, options: WholeBodyOptions):
 
 @functools.cache
 def _mjx_model(rg: Rig):
-    from mujoco import mjx
+    mjx = _mjx.mjx()
 
     return mjx.put_model(rg.m)
 
