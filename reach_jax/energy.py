@@ -35,7 +35,7 @@ Energy measures of a motion Θ(t) from Θa to Θb over T seconds, with
 paper; sinusoid: s(u) = (1 − cos πu)/2, the experiments of §4.1):
 
 * ``"signed"``: ∫ Σ r_i θ̇_i dt (eq. 2.13/2.14). Since r = ∇V this is exactly
-  V(Θb) − V(Θa), whatever the path or profile (ERRATA.md);
+  V(Θb) − V(Θa), whatever the path or profile (docs/derivations.md#signed-positive-and-squared-work);
 * ``"positive"``: ∫ Σ_i max(r_i θ̇_i, 0) dt, motors that do not recover energy.
   It does not depend on the profile either (s is monotone). It is an L1-like
   cost (r_1 = gM is constant, so the height term is gM|Δθ1| on the way up),
@@ -47,7 +47,7 @@ paper; sinusoid: s(u) = (1 − cos πu)/2, the experiments of §4.1):
   the only one of the three that depends on T and on the profile.
 
 The integral is the midpoint rule with N nodes in u = t/T (eq. 2.15, whose
-printed form has an extra factor T/N and sums from k = 0 to N, ERRATA.md; the
+printed form has an extra factor T/N and sums from k = 0 to N, docs/derivations.md#eq-215-energy-integral; the
 paper's left sum is first order, the midpoint rule second order).
 """
 

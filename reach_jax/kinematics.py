@@ -78,7 +78,7 @@ def shoulder_transform(theta: jax.Array, robot: HumanoidModel, hand: Hand = "rig
     """(4, 4) T_world_shoulder by the transform chain of eq. 2.4.
 
     Trans_z(θ1 + θ01) · R_y(θ2) · R_z(θ3) · Trans_y(d12) · Trans_z(lb), with the
-    standing height θ01 folded into the first translation (ERRATA.md).
+    standing height θ01 folded into the first translation (docs/derivations.md#eq-24-shoulder-position).
     """
     dtype = theta.dtype
 

@@ -7,10 +7,10 @@ or, for the energy objective of §2.3, f = w_D·(2.17) + w_E·E_T/E_unit with E_
 of :mod:`reach_jax.energy` (:func:`total_objective`).
 
 Units: θ1 in metres, θ2 and θ3 in radians, so f mixes m² and rad²; W_S
-(1/m², 1/rad²) is how a user normalises it. g is in m².
+(1/m², 1/rad²) is how a user normalises it (docs/derivations.md#eq-217-units-and-weights). g is in m².
 
 Sign convention for λ: this module follows eq. 2.9.1, h_i = ∂f/∂θ_i − λ ∂g/∂θ_i
-(eq. 2.8.2 has +λ; ERRATA.md notes Θ* is the same, only λ changes sign).
+(eq. 2.8.2 has +λ; Θ* is the same, only λ changes sign: docs/derivations.md#eq-29-sign-of-the-multiplier).
 
 The solver's hot loop uses the ``*_terms`` functions, which take and return
 Python lists of scalars so that under ``vmap`` they become fused elementwise

@@ -1,6 +1,6 @@
 """The simplified humanoid model of the paper's Fig. 2, as a frozen pytree.
 
-Frame convention (ERRATA.md): x forward, y left, z up, origin on the floor
+Frame convention (docs/derivations.md#frames): x forward, y left, z up, origin on the floor
 between the feet. The pelvis tasks are Θ = (θ1, θ2, θ3): the pelvis height
 offset from standing (metres), the pelvis pitch about y and yaw about z
 (radians). The shoulder sits at lateral offset ``d12`` and height ``lb`` above
@@ -75,7 +75,7 @@ class HumanoidModel:
 
     Attributes:
         d12: lateral shoulder offset magnitude (metres, > 0). The right
-            shoulder uses -d12, the left +d12 (ERRATA.md); see :meth:`d12_signed`.
+            shoulder uses -d12, the left +d12 (docs/derivations.md#frames); see :meth:`d12_signed`.
         lb: hip-pitch axis to shoulder height (metres).
         theta01: standing pelvis (hip-pitch axis) height above the floor (metres).
         theta_min, theta_max: (3,) bounds on Θ = (θ1 [m], θ2 [rad], θ3 [rad]).
@@ -153,7 +153,9 @@ class HumanoidModel:
 
 
 def drc_hubo() -> HumanoidModel:
-    """DRC-Hubo-like defaults (ERRATA.md table, from the public 2014 DRC-Hubo URDF).
+    """DRC-Hubo-like defaults: estimates from the public DRC-Hubo description files (2014 URDF).
+
+    Every value and its source: docs/derivations.md#drc-hubo-default-parameters.
 
     Arm: shoulder pitch (y), roll (x), yaw (z); elbow pitch (y) with a 0.03 m
     forward offset; wrist yaw (z), pitch (y); hand roll (x). Upper arm 0.300 m,

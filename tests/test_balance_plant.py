@@ -1,8 +1,10 @@
-"""Oracle tests of the balance plant, gain design and controller tick (paper §3, ERRATA §3).
+"""Oracle tests of the balance plant, gain design and controller tick (paper §3).
+
+Derivations: docs/derivations.md#balancing-controller.
 
 Everything here runs in float64 (x64 is enabled in conftest.py) and uses only the
 linear models: no MuJoCo/MJX. Oracles are SciPy, python-control, a hand-written
-ODE of the corrected eq. 3.1 and the values printed in ERRATA.md §3.
+ODE of the corrected eq. 3.1 and the values printed in docs/derivations.md#identified-fit.
 
 Which plant a test uses is said in each test: "identified fit" is
 ``from_identified()`` with the paper's (a, ω_n, ξ) = (38.33, 5.342, 0.07649);
@@ -194,7 +196,7 @@ def test_state_space_step_response_matches_ode_simulation(plant):
 
 
 # --------------------------------------------------------------------------------------
-# 2. poles, zeros, DC gain, transfer function; ERRATA values; identified-fit round trip
+# 2. poles, zeros, DC gain, transfer function; documented values; identified-fit round trip
 # --------------------------------------------------------------------------------------
 
 
@@ -230,13 +232,13 @@ def test_poles_zeros_dcgain_tf_match_python_control(plant):
     assert np.all(np.real(np.asarray(poles(p))) <= 0)
 
 
-def test_identified_fit_matches_errata_values():
-    """ERRATA §3 (identified fit): poles −0.4086 ± 5.3264j, DC gain ≈ 1.3432, l ≈ 1.0017 m."""
+def test_identified_fit_matches_documented_values():
+    """docs/derivations.md#identified-fit: poles −0.4086 ± 5.3263j, DC gain ≈ 1.3432, l ≈ 1.0017 m."""
     a, wn, xi = 38.33, 5.342, 0.07649
     assert PAPER_FIT == (a, wn, xi)
     p = from_identified()
     P = _sorted_c(poles(p))
-    # ERRATA prints 4 decimals; ω_n√(1−ξ²) = 5.326350 sits on the rounding edge, so allow 1e-4.
+    # ω_n√(1−ξ²) = 5.3263498 sits on a rounding edge (5.3264 if rounded via 5.326350), so allow 1e-4.
     np.testing.assert_allclose(P, [-0.4086 - 5.3264j, -0.4086 + 5.3264j], atol=1e-4)
     wd = wn * np.sqrt(1 - xi**2)
     np.testing.assert_allclose(P, [-xi * wn - 1j * wd, -xi * wn + 1j * wd], rtol=1e-12)

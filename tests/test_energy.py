@@ -1,4 +1,4 @@
-"""The simplified energy model of §2.3 (eq. 2.13–2.15, ERRATA.md "Section 2.3: energy").
+"""The simplified energy model of §2.3 (eq. 2.13–2.15, docs/derivations.md#eq-215-energy-integral).
 
 Oracles, all built here and not from reach_jax.energy:
 
@@ -226,7 +226,10 @@ def test_standing_upright_arm_down_has_no_pitch_torque(robot):
 @settings(**_SETTINGS)
 @given(ta=_thetas, tb=_thetas, load=_loads(), profile=st.sampled_from(["ramp", "sinusoid"]))
 def test_signed_work_is_the_potential_change(robot, ta, tb, load, profile):
-    """r = ∇V, so ∫ r·dΘ = V(Θb) − V(Θa) for any profile (ERRATA.md), up to the midpoint rule's O(1/N²)."""
+    """r = ∇V, so ∫ r·dΘ = V(Θb) − V(Θa) for any profile, up to the midpoint rule's O(1/N²).
+
+    See docs/derivations.md#signed-positive-and-squared-work.
+    """
     v, payload, d12s, opt = load
     body = _Body(robot, v, payload, d12s, opt)
     dV = body.V(tb) - body.V(ta)

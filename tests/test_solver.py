@@ -2,8 +2,8 @@
 
 Oracles, all built here and not from reach_jax:
 
-* P(Θ) from the transform chain of eq. 2.4 (ERRATA.md §2: Trans_z(θ1 + θ01) R_y(θ2) R_z(θ3)
-  applied to (0, d12, lb)), with its Jacobian by matrix calculus;
+* P(Θ) from the transform chain of eq. 2.4 (Trans_z(θ1 + θ01) R_y(θ2) R_z(θ3) applied to (0, d12, lb),
+  docs/derivations.md#eq-24-shoulder-position), with its Jacobian by matrix calculus;
 * SciPy SLSQP with the equality constraint 2.7.2 and the pelvis bounds, multi-started (Θ0, Θ*
   and random points), each result refined by Newton on the KKT system (active bounds held), the
   lowest objective kept;
@@ -425,7 +425,10 @@ def test_bound_limited_lanes_have_right_signed_multipliers(model, reachable):
 
 
 def test_second_order_projected_hessian_positive_definite(model, reachable):
-    """Zᵀ ∇²L Z ≻ 0, Z a basis of the null space of [∇g; e_i for active bounds] (ERRATA: no max/saddle)."""
+    """Zᵀ ∇²L Z ≻ 0, Z a basis of the null space of [∇g; e_i for active bounds]: no max/saddle.
+
+    See docs/derivations.md#second-order-test.
+    """
     sol = reachable["sol"]
     ok = np.flatnonzero(rj.Status.is_ok(sol.status))
     args = [reachable[k][ok] for k in ("T", "l0", "theta0", "w")]
@@ -444,7 +447,7 @@ def test_second_order_projected_hessian_positive_definite(model, reachable):
 # ----------------------------------------------------------------------------- the paper's Fig. 5 target
 
 _FIG5 = np.array([-0.40, -0.25, 0.10])
-_FIG5_DROP = 0.69  # ERRATA.md: unbounded optimum "about 0.69 m below standing height"
+_FIG5_DROP = 0.69  # docs/derivations.md#pelvis-bounds: unbounded optimum about 0.69 m below standing height
 
 
 @pytest.fixture(scope="module")
@@ -460,7 +463,9 @@ def _unbounded_theta1(model, l0):
 
 
 def test_fig5_unbounded_pelvis_drop(robot, model, wide_robot):
-    """ERRATA: with equal weights the unbounded optimum for Fig. 5 lowers the pelvis ≈ 0.69 m.
+    """With equal weights the unbounded optimum for Fig. 5 lowers the pelvis ≈ 0.69 m.
+
+    See docs/derivations.md#pelvis-bounds.
 
     Found with SLSQP (no bounds): θ1 = −0.69 m at l0 ≈ 0.44 m; for l0 = 0.50–0.55 m the drop is
     0.60–0.64 m. Every l0 in 0.40–0.55 m puts θ1 below DRC-Hubo's −0.52 m limit.

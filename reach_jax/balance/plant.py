@@ -1,6 +1,7 @@
 """The inverted pendulum on a compliant joint (paper §3.1, eq. 3.1, 3.2, 3.4).
 
-Corrected forms (ERRATA.md, §3): gravity destabilises the pendulum, so
+Corrected forms (docs/derivations.md#eq-31-pendulum and the sections after it): gravity
+destabilises the pendulum, so
 
     m l² θ̈ = τ − b θ̇ + m g l θ,        τ = −K (θ − u_θ),          (3.1)
 
@@ -119,6 +120,8 @@ def pendulum(K, b, m, l, g=GRAVITY) -> PendulumParams:
 def from_identified(a=PAPER_FIT[0], wn=PAPER_FIT[1], xi=PAPER_FIT[2], m=48.0, g=GRAVITY) -> PendulumParams:
     """Back out (K, b, l) from the identified fit a / (s² + 2ξω_n s + ω_n²) (eq. 3.4).
 
+    Derivation and the resulting numbers: docs/derivations.md#identified-fit.
+
     K/ml² = a, b/ml² = 2ξω_n, g/l = a − ω_n²; the mass m (kg) is not
     identifiable from the ZMP response and must be given. With the paper's fit
     l ≈ 1.0017 m, K ≈ 38.33 m l² and b ≈ 0.8172 m l².
@@ -143,6 +146,8 @@ def identified_fit(p: PendulumParams) -> tuple[jax.Array, jax.Array, jax.Array]:
 def state_space(p: PendulumParams) -> StateSpace:
     """Continuous-time (A, B, C, D) of eq. 3.2 (corrected), input u = COM reference (m).
 
+    Derivation: docs/derivations.md#eq-32-output-matrices.
+
     A = [[0, 1], [g/l − K/ml², −b/ml²]], B = [0, K/(m l³)], C = [K/mg, b/mg],
     D = −K/(m g l); output ZMP in metres.
     """
@@ -155,7 +160,10 @@ def state_space(p: PendulumParams) -> StateSpace:
 
 
 def transfer_function(p: PendulumParams) -> tuple[jax.Array, jax.Array]:
-    """(num, den) of ZMP/u (eq. 3.4 corrected), coefficients in descending powers of s, shape (3,)."""
+    """(num, den) of ZMP/u (eq. 3.4 corrected), coefficients in descending powers of s, shape (3,).
+
+    Derivation: docs/derivations.md#eq-34-transfer-function.
+    """
     gain = -p.K / (p.m * p.g * p.l)
     num = jnp.stack([gain, jnp.zeros_like(gain), -gain * p.g_n])
     den = jnp.stack([jnp.ones_like(gain), p.b_n, p.k_n - p.g_n])

@@ -1,4 +1,6 @@
-"""The measured ZMP from the two feet's force/torque sensors (paper eq. 3.3, corrected in ERRATA.md).
+"""The measured ZMP from the two feet's force/torque sensors (paper eq. 3.3, corrected).
+
+Derivation: docs/derivations.md#eq-33-zmp-from-foot-sensors
 
     x_zmp = −τ_y / ΣF_z,   y_zmp = τ_x / ΣF_z,
 
