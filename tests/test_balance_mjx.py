@@ -117,6 +117,18 @@ def test_paper_controller_holds_a_5kg_lift_and_release_and_returns_the_zmp_to_ze
     assert float(o_open.final_zmp[0]) > 10 * float(o.final_zmp[0])
 
 
+def test_a_diverged_lane_fails_every_check_and_the_other_lane_does_not(sim, controllers):
+    """A 1 MN push blows the simulation up (NaN state; the sensor ZMP reads 0 there, which looked ideal)."""
+    scs = scenario.stack([scenario.preset("push", force=-1e6), scenario.preset("push", force=60.0)])
+    tr = _run(sim, controllers["paper"], scs)
+    assert not np.all(np.isfinite(np.asarray(tr.foot_lift[0])))  # it did diverge
+    o = jax.tree.map(np.asarray, metrics.outcomes(tr, rollout.canonical_scenarios(scs, jnp.float64), sim.spec))
+    assert o.diverged.tolist() == [True, False]
+    assert o.settled.tolist() == [False, True]
+    assert o.inside_support.tolist() == [False, True]
+    assert o.foot_lifted[0] and o.slipped[0] and np.isnan(o.peak_zmp[0]) and np.isnan(o.min_margin[0])
+
+
 def test_damping_controller_removes_the_oscillation_after_a_push(sim, controllers):
     """Fig. 11: the open-loop ZMP rings at ω_n ≈ 5.3 rad/s with ξ ≈ 0.08; the damped loop does not."""
     scs = scenario.stack([scenario.preset("push", force=60.0), scenario.preset("collision", force=60.0)])

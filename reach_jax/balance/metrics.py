@@ -1,8 +1,13 @@
-"""Outcome of a balance rollout: peak and RMS ZMP, settling, support-polygon margin, foot lift and slip."""
+"""Outcome of a balance rollout: peak and RMS ZMP, settling, support-polygon margin, foot lift and slip, divergence.
+
+Every check is written so that a NaN fails it (``~(x <= tol)``, never ``x > tol`` for "bad"): a diverged
+simulation must never read as balanced.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -10,12 +15,17 @@ import jax.numpy as jnp
 from reach_jax.balance.model import BalanceModelSpec
 from reach_jax.balance.rollout import Trajectory
 from reach_jax.balance.scenario import Scenario
+from reach_jax.balance.zmp import MIN_NORMAL_FORCE
 
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Outcome:
     """Per-scenario outcome (scalars; a leading batch axis when computed under vmap). Units: m, s.
+
+    Ticks without ground contact (ΣF_z below :data:`~reach_jax.balance.zmp.MIN_NORMAL_FORCE`) have no ZMP: they
+    count as outside the support and out of the settling band, and the ZMP statistics skip them. A diverged
+    lane has NaN for every float and fails every check.
 
     Attributes:
         peak_zmp: max over time of ‖ZMP‖ (the ZMP reference is 0, the ankle point).
@@ -26,10 +36,11 @@ class Outcome:
             within the band; NaN if it never settles within the rollout.
         settled: whether it settled.
         min_margin: smallest signed distance of the ZMP to the support polygon's
-            edge (positive inside).
+            edge (positive inside; −inf if the feet left the floor).
         inside_support: min_margin > 0 at all times.
-        max_foot_lift: highest sole corner above rest; foot_lifted: above the tolerance.
-        max_slip: largest horizontal drift of the feet; slipped: above the tolerance.
+        max_foot_lift: highest sole corner above rest; foot_lifted: not within the tolerance.
+        max_slip: largest horizontal drift of the feet; slipped: not within the tolerance.
+        diverged: a non-finite value anywhere in the trajectory (the simulation blew up).
     """
 
     peak_zmp: jax.Array
@@ -44,6 +55,7 @@ class Outcome:
     foot_lifted: jax.Array
     max_slip: jax.Array
     slipped: jax.Array
+    diverged: jax.Array
 
 
 def support_margin(zmp: jax.Array, polygon) -> jax.Array:
@@ -51,6 +63,15 @@ def support_margin(zmp: jax.Array, polygon) -> jax.Array:
     x0, x1, y0, y1 = polygon
     x, y = zmp[..., 0], zmp[..., 1]
     return jnp.minimum(jnp.minimum(x - x0, x1 - x), jnp.minimum(y - y0, y1 - y))
+
+
+def diverged(traj) -> jax.Array:
+    """True where any float leaf of ``traj`` (a pytree with time on axis 0 of each leaf) is non-finite.
+
+    Unbatched: a scalar; vmap over lanes.
+    """
+    leaves = [x for x in jax.tree.leaves(traj) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.inexact)]
+    return jnp.any(jnp.stack([~jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
 def outcome(
@@ -62,33 +83,42 @@ def outcome(
     slip_tol: float = 0.005,
 ) -> Outcome:
     """Metrics of one rollout (vmap over a batch). ``band`` is the settling band on ‖ZMP‖ in metres."""
-    norm = jnp.linalg.norm(traj.zmp, axis=-1)
+    bad = diverged(traj)
     t = traj.t
-    dt = t[1] - t[0] if t.shape[0] > 1 else jnp.asarray(spec.dt, t.dtype)
+    n = t.shape[0]
+    # the ZMP exists where the feet carry load (zmp_from_sensors returns 0 elsewhere, which would read as ideal)
+    has_zmp = (traj.fz >= MIN_NORMAL_FORCE) & jnp.all(jnp.isfinite(traj.zmp), axis=-1)
+    zmp = jnp.where(has_zmp[:, None], traj.zmp, jnp.nan)
+    norm = jnp.linalg.norm(zmp, axis=-1)  # NaN where undefined
+    dt = t[1] - t[0] if n > 1 else jnp.asarray(spec.dt, t.dtype)
     n_last = jnp.maximum(1, jnp.round(0.1 / dt)).astype(int)
-    idx = jnp.arange(t.shape[0])
-    tail = idx >= t.shape[0] - n_last
-    final = jnp.linalg.norm(jnp.sum(jnp.where(tail[:, None], traj.zmp, 0), 0) / jnp.sum(tail))
+    idx = jnp.arange(n)
+    tail = idx >= n - n_last
+    final = jnp.linalg.norm(jnp.nanmean(jnp.where(tail[:, None], zmp, jnp.nan), axis=0))
     band = jnp.maximum(band, 3 * s.noise_std)
     event = s.last_event()
-    out = (norm > band) & (t >= event)
+    out = ~(norm <= band) & (t >= event)  # NaN (no ZMP) is outside the band
     last_out = jnp.max(jnp.where(out, idx, -1))
-    settled = last_out < t.shape[0] - 1
-    t_settle = jnp.where(last_out >= 0, t[jnp.minimum(last_out + 1, t.shape[0] - 1)] - event, 0.0)
-    margin = support_margin(traj.zmp, spec.support_polygon())
+    settled = (last_out < n - 1) & ~bad
+    t_settle = jnp.where(last_out >= 0, t[jnp.minimum(last_out + 1, n - 1)] - event, 0.0)
+    margin = jnp.where(has_zmp, support_margin(traj.zmp, spec.support_polygon()), -jnp.inf)
+    lift, slip = jnp.max(traj.foot_lift), jnp.max(traj.slip)
+    nan = jnp.asarray(jnp.nan, norm.dtype)
+    f = lambda x: jnp.where(bad, nan, x)  # noqa: E731
     return Outcome(
-        peak_zmp=jnp.max(norm),
-        peak_zmp_xy=jnp.max(jnp.abs(traj.zmp), axis=0),
-        rms_zmp=jnp.sqrt(jnp.mean(norm**2)),
-        final_zmp=final,
-        settling_time=jnp.where(settled, jnp.maximum(t_settle, 0.0), jnp.nan),
+        peak_zmp=f(jnp.nanmax(norm)),
+        peak_zmp_xy=f(jnp.nanmax(jnp.abs(zmp), axis=0)),
+        rms_zmp=f(jnp.sqrt(jnp.nanmean(norm**2))),
+        final_zmp=f(final),
+        settling_time=jnp.where(settled, jnp.maximum(t_settle, 0.0), nan),
         settled=settled,
-        min_margin=jnp.min(margin),
-        inside_support=jnp.min(margin) > 0,
-        max_foot_lift=jnp.max(traj.foot_lift),
-        foot_lifted=jnp.max(traj.foot_lift) > lift_tol,
-        max_slip=jnp.max(traj.slip),
-        slipped=jnp.max(traj.slip) > slip_tol,
+        min_margin=f(jnp.min(margin)),
+        inside_support=jnp.all(margin > 0) & ~bad,
+        max_foot_lift=f(lift),
+        foot_lifted=~(lift <= lift_tol) | bad,
+        max_slip=f(slip),
+        slipped=~(slip <= slip_tol) | bad,
+        diverged=bad,
     )
 
 
@@ -98,14 +128,14 @@ def outcomes(traj: Trajectory, s: Scenario, spec: BalanceModelSpec, **kw) -> Out
 
 
 def as_dict(o: Outcome) -> dict:
-    """An unbatched :class:`Outcome` as JSON-ready Python values (NaN settling → None)."""
-    import math
+    """An unbatched :class:`Outcome` as JSON-ready Python values (a non-finite float → None)."""
 
     def f(x):
         v = float(x)
-        return None if math.isnan(v) else v
+        return v if math.isfinite(v) else None
 
     return {
+        "diverged": bool(o.diverged),
         "peak_zmp_m": f(o.peak_zmp),
         "peak_zmp_x_m": f(o.peak_zmp_xy[0]),
         "peak_zmp_y_m": f(o.peak_zmp_xy[1]),

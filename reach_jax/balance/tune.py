@@ -315,22 +315,29 @@ def evaluate(
     decimation: int = DECIMATION,
     weights: LossWeights = LossWeights(),
 ) -> dict:
-    """Loss and outcome summary of a controller on a batch of scenarios (eager)."""
+    """Loss and outcome summary of a controller on a batch of scenarios (eager).
+
+    Fractions (settled, inside_support, foot_lifted, diverged) count a diverged lane as failed; the loss and
+    the ZMP figures are NaN (no number, never a good one) when any lane diverged. ``median_settling_s`` is
+    over the lanes that settled (None if none did).
+    """
     traj = rollout(sim, controller, scenarios, duration, decimation)
     dtype = sim.mjx_model.opt.timestep.dtype
     s = canonical_scenarios(scenarios, dtype)
-    loss = jax.vmap(lambda tr: scenario_loss(tr, sim, weights))(traj)
-    o = outcomes(traj, s, sim.spec)
-    settle = np.asarray(o.settling_time)
+    o = jax.tree.map(np.asarray, outcomes(traj, s, sim.spec))
+    bad = o.diverged
+    loss = np.where(bad, np.nan, np.asarray(jax.vmap(lambda tr: scenario_loss(tr, sim, weights))(traj)))
+    settle = o.settling_time
     return {
-        "loss": float(jnp.mean(loss)),
-        "peak_zmp_m": float(jnp.max(o.peak_zmp)),
-        "rms_zmp_m": float(jnp.mean(o.rms_zmp)),
-        "final_zmp_m": float(jnp.mean(o.final_zmp)),
-        "settled": float(np.mean(np.asarray(o.settled))),
+        "loss": float(np.mean(loss)),
+        "peak_zmp_m": float(np.max(o.peak_zmp)),
+        "rms_zmp_m": float(np.mean(o.rms_zmp)),
+        "final_zmp_m": float(np.mean(o.final_zmp)),
+        "settled": float(np.mean(o.settled)),
         "median_settling_s": float(np.nanmedian(settle)) if np.any(np.isfinite(settle)) else None,
-        "inside_support": float(np.mean(np.asarray(o.inside_support))),
-        "foot_lifted": float(np.mean(np.asarray(o.foot_lifted))),
+        "inside_support": float(np.mean(o.inside_support)),
+        "foot_lifted": float(np.mean(o.foot_lifted)),
+        "diverged": float(np.mean(bad)),
     }
 
 
