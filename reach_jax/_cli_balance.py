@@ -2,86 +2,155 @@
 
 from __future__ import annotations
 
-import json
+import hashlib
+import math
 import pathlib
 import sys
 
+from reach_jax._cli_common import note, print_json
+from reach_jax.errors import InvalidParameterError
+
+SCENARIOS = ("push", "collision", "lift", "release", "lift-release")
+"""``reach_jax.balance.scenario.PRESETS``, spelled out so that building the parser imports no JAX."""
+CONTROLLERS = {"paper": "paper", "lqr": "lqr", "open-loop": "open loop"}
+"""CLI name → ``reach_jax.balance.tune.BASELINES`` name."""
+MAX_DURATION = 3600.0
+"""Longest simulated horizon accepted (s): 9·10⁵ control ticks."""
+
 
 def add_parsers(sub) -> None:
-    b = sub.add_parser("balance", help="roll out a disturbance scenario with the balance controller (MJX)")
-    b.add_argument("--scenario", default="lift", help="push, collision, lift, release or lift-release")
+    b = sub.add_parser("balance", help="roll out a disturbance scenario with the balance controller (MJX)",
+                       description="Exit status 1 when the simulation diverged (printed first).")  # fmt: skip
+    b.add_argument("--scenario", choices=SCENARIOS, default="lift", help="disturbance (default lift)")
     b.add_argument("--mass", type=float, default=5.0, help="payload for lift/release, kg (default 5)")
     b.add_argument("--force", type=float, default=60.0, help="push/collision force at the hand, N (default 60)")
     b.add_argument("--duration", type=float, default=5.0, help="seconds simulated (default 5)")
-    b.add_argument("--controller", default="paper", help="paper, lqr or open-loop (ignored with --gains)")
+    b.add_argument("--controller", choices=tuple(CONTROLLERS), default="paper",
+                   help="baseline controller (default paper; ignored with --gains)")  # fmt: skip
     b.add_argument("--gains", type=pathlib.Path, help="gains JSON written by `reach-jax tune --out`")
     b.add_argument("--noise", type=float, default=0.0, help="ZMP sensor noise (std, m)")
     b.add_argument("--plot", type=pathlib.Path, help="save the ZMP, COM reference and hand force to this image")
     b.add_argument("--json", action="store_true", help="print JSON")
 
     t = sub.add_parser("tune", help="tune the balance gains by gradient through the MJX rollout (optax adam)")
-    t.add_argument("--steps", type=int, default=20, help="adam steps (default 20)")
+    t.add_argument("--steps", type=int, default=20, help="adam steps, at least 1 (default 20)")
     t.add_argument("--out", type=pathlib.Path, help="write the tuned gains to this JSON file")
     t.add_argument("--train", type=int, default=6, help="training scenarios (random, default 6)")
     t.add_argument("--heldout", type=int, default=16, help="held-out scenarios (random, default 16)")
     t.add_argument("--duration", type=float, default=1.0, help="training horizon, s (default 1)")
     t.add_argument("--eval-duration", type=float, default=3.0, help="held-out horizon, s (default 3)")
-    t.add_argument("--lr", type=float, default=0.03, help="adam learning rate on the log-parameters")
+    t.add_argument("--lr", type=float, default=0.03, help="adam learning rate on the log-parameters, > 0")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--json", action="store_true", help="print JSON")
 
     i = sub.add_parser("identify", help="identify a, ω_n, ξ (eq. 3.4) from a frequency sweep of the MJX model")
     i.add_argument("--duration", type=float, default=20.0, help="sweep length, s (default 20)")
-    i.add_argument("--f0", type=float, default=0.2, help="start frequency, Hz")
-    i.add_argument("--f1", type=float, default=4.0, help="end frequency, Hz")
-    i.add_argument("--amplitude", type=float, default=0.002, help="COM reference amplitude, m")
+    i.add_argument("--f0", type=float, default=0.2, help="start frequency, Hz (0 < f0 < f1)")
+    i.add_argument("--f1", type=float, default=4.0, help="end frequency, Hz (below a quarter of the physics rate)")
+    i.add_argument("--amplitude", type=float, default=0.002, help="COM reference amplitude, m (> 0)")
     i.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _duration(flag: str, v: float) -> None:
+    if not (math.isfinite(v) and 0 < v <= MAX_DURATION):
+        raise InvalidParameterError(f"{flag} {v:g}: must be a number of seconds in (0, {MAX_DURATION:g}]")
+
+
+def _positive(flag: str, v: float, what: str) -> None:
+    if not (math.isfinite(v) and v > 0):
+        raise InvalidParameterError(f"{flag} {v:g}: must be a finite number > 0 ({what})")
 
 
 def _controller(args, sim):
     from reach_jax.balance import tune as T
-    from reach_jax.errors import UnknownNameError
 
     if args.gains is not None:
         if not args.gains.is_file():
-            from reach_jax.errors import InvalidParameterError
-
             raise InvalidParameterError(f"gains file {args.gains} does not exist")
         return "file:" + args.gains.name, T.gains_from_json(args.gains.read_text(), sim)
-    names = {"paper": "paper", "lqr": "lqr", "open-loop": "open loop"}
-    if args.controller not in names:
-        raise UnknownNameError(f"unknown controller {args.controller!r}: expected one of {tuple(names)}")
-    name = names[args.controller]
+    name = CONTROLLERS[args.controller]
+    if name == "paper":  # one jitted program (a persistent-cache hit) instead of ~75 eager ones: 0.4 s, not 2 s
+        import jax
+
+        from reach_jax.balance.rollout import DECIMATION
+
+        design = jax.jit(T.design_controller, static_argnums=(0, 2))
+        return args.controller, design(sim, T.paper_design(sim), DECIMATION)
     return args.controller, T.baseline_controllers(sim, names=(name,))[name]
 
 
+def simulate(sim, controller, s, duration: float):
+    """One scenario's :class:`~reach_jax.balance.rollout.Trajectory` and :class:`~reach_jax.balance.metrics.Outcome`.
+
+    The rollout and its metrics run as one program, exported to disk (:func:`reach_jax.cache.exported_call`)
+    so that a second call with the same model, horizon and dtypes skips the 10–15 s of tracing; the compile
+    is then a hit of the persistent XLA cache. Validates like :func:`reach_jax.balance.rollout.rollout`.
+    """
+    import dataclasses
+    from importlib.metadata import version
+
+    import jax
+    import jax.numpy as jnp
+    import mujoco
+    import numpy as np
+
+    from reach_jax.balance import metrics, rollout
+    from reach_jax.balance.controller import validate_gains
+    from reach_jax.cache import exported_call
+
+    dec = rollout.DECIMATION
+    validate_gains(controller.gains, sim.dt * dec)
+    n = rollout.n_ticks_for(sim, duration, dec)
+    dtype = sim.mjx_model.opt.timestep.dtype
+    controller = jax.tree.map(lambda x: jnp.asarray(np.asarray(x), dtype), controller)
+    s = rollout.canonical_scenarios(s, dtype)
+    fields = lambda o: {f.name: getattr(o, f.name) for f in dataclasses.fields(o)}  # noqa: E731
+
+    def run(mx, c, sc):
+        tr = rollout.rollout_one(sim, mx, c, sc, n, dec)
+        return fields(tr), fields(metrics.outcome(tr, sc, sim.spec))
+
+    # what the program closes over: the model (spec, mujoco), its rest state and indices, the horizon
+    digest = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()  # noqa: E731
+    key = repr((repr(sim.spec), mujoco.__version__, version("mujoco-mjx"), digest(sim.qpos0), digest(sim.qvel0),
+                digest(sim.corner_z0), sim.body_id, sim.hand_site, sim.ft_sites, sim.corner_sites, n, dec))  # fmt: skip
+    tr, out = exported_call("balance-simulate", run, (sim.mjx_model, controller, s), key)
+    return rollout.Trajectory(**tr), metrics.Outcome(**out)
+
+
 def balance(args) -> int:
+    """Exit status 1 when the simulation diverged (non-finite state), after printing the outcome."""
     import dataclasses
 
     import numpy as np
 
-    from reach_jax.balance import metrics, model, rollout, scenario
-    from reach_jax.errors import InvalidParameterError
+    from reach_jax.balance import metrics, model, scenario
 
-    if not (args.noise >= 0 and np.isfinite(args.noise)):
-        raise InvalidParameterError(f"--noise {args.noise} must be a non-negative number")
+    if not (math.isfinite(args.noise) and args.noise >= 0):
+        raise InvalidParameterError(f"--noise {args.noise:g}: must be a finite ZMP noise std ≥ 0 m")
     if not (0 < args.mass <= 50):
-        raise InvalidParameterError(f"--mass {args.mass} kg must be in (0, 50]")
+        raise InvalidParameterError(f"--mass {args.mass:g} kg must be in (0, 50]")
+    if not math.isfinite(args.force):
+        raise InvalidParameterError(f"--force {args.force:g}: must be a finite force in N")
+    _duration("--duration", args.duration)
     sim = model.make_sim()
     name, ctrl = _controller(args, sim)
     s = scenario.preset(args.scenario, mass=args.mass, force=args.force)
     s = dataclasses.replace(s, noise_std=np.float32(args.noise))
-    traj = rollout.rollout(sim, ctrl, s, args.duration)
-    out = metrics.as_dict(metrics.outcome(traj, rollout.canonical_scenarios(s, traj.zmp.dtype), sim.spec))
+    traj, o = simulate(sim, ctrl, s, args.duration)
+    out = metrics.as_dict(o)
     out = {"scenario": args.scenario, "mass_kg": args.mass, "controller": name, "duration_s": args.duration, **out}
     if args.plot:
         _plot_balance(traj, sim, args.plot, f"{args.scenario} ({name})")
         out["plot"] = str(args.plot)
     if args.json:
-        print(json.dumps(out, indent=2))
+        print_json(out)
     else:
         for k, v in out.items():
             print(f"{k:>22}: {v:.4g}" if isinstance(v, float) else f"{k:>22}: {v}")
+    if out["diverged"]:
+        print("reach-jax: the simulation diverged (a non-finite state): no outcome is valid", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -119,10 +188,14 @@ def tune(args) -> int:
 
     from reach_jax.balance import model, scenario
     from reach_jax.balance import tune as T
-    from reach_jax.errors import InvalidParameterError
 
     if args.train < 1 or args.heldout < 1:
         raise InvalidParameterError("--train and --heldout must be at least 1")
+    if args.steps < 1:
+        raise InvalidParameterError(f"--steps {args.steps}: must be at least 1")
+    _positive("--lr", args.lr, "adam's learning rate")
+    _duration("--duration", args.duration)
+    _duration("--eval-duration", args.eval_duration)
     sim = model.make_sim()
     k_train, k_test = jax.random.split(jax.random.key(args.seed))
     train = scenario.random_scenarios(k_train, args.train, args.duration)
@@ -141,28 +214,37 @@ def tune(args) -> int:
            "train_loss": res.history.tolist(), "heldout": table,
            "out": str(args.out) if args.out else None}  # fmt: skip
     if args.json:
-        print(json.dumps(out, indent=2))
+        print_json(out)
     else:
-        cols = ("loss", "peak_zmp_m", "rms_zmp_m", "final_zmp_m", "settled", "inside_support", "foot_lifted")
+        cols = ("loss", "peak_zmp_m", "rms_zmp_m", "final_zmp_m", "settled", "inside_support", "foot_lifted",
+                "diverged")  # fmt: skip
         print(f"held-out ({args.heldout} scenarios, {args.eval_duration} s):")
         print(f"{'controller':>10} " + " ".join(f"{c:>14}" for c in cols))
         for name, row in table.items():
             print(f"{name:>10} " + " ".join(f"{row[c]:>14.4g}" for c in cols))
         if args.out:
             print(f"gains written to {args.out}")
+    if any(row["diverged"] for row in table.values()):
+        note("some held-out simulations diverged: their loss and ZMP figures are NaN")
     return 0
 
 
 def identify(args) -> int:
     from reach_jax.balance import model, plant, sysid
 
+    _duration("--duration", args.duration)
+    f_max = 0.25 / model.BalanceModelSpec().dt  # sysid.identify's limit for the default model
+    if not (math.isfinite(args.f0) and math.isfinite(args.f1) and 0 < args.f0 < args.f1 < f_max):
+        raise InvalidParameterError(f"--f0 {args.f0:g} --f1 {args.f1:g}: need 0 < f0 < f1 < {f_max:g} Hz "
+                                    "(a quarter of the physics rate)")  # fmt: skip
+    _positive("--amplitude", args.amplitude, "COM reference amplitude, m")
     sim = model.make_sim()
     res = sysid.identify(sim, duration=args.duration, f0=args.f0, f1=args.f1, amplitude=args.amplitude)
     truth = dict(zip(("a", "wn", "xi"), (float(v) for v in plant.identified_fit(sim.spec.plant(0)))))
     paper = dict(zip(("a", "wn", "xi"), plant.PAPER_FIT))
     out = {"identified": [r.as_dict() for r in res], "model": truth, "paper": paper}
     if args.json:
-        print(json.dumps(out, indent=2))
+        print_json(out)
     else:
         print(f"{'plane':>9} {'a':>9} {'ω_n':>9} {'ξ':>9} {'√(g/l)':>9}")
         for r in res:
