@@ -40,7 +40,7 @@ def add_parsers(sub) -> None:
     t.add_argument("--duration", type=float, default=1.0, help="training horizon, s (default 1)")
     t.add_argument("--eval-duration", type=float, default=3.0, help="held-out horizon, s (default 3)")
     t.add_argument("--lr", type=float, default=0.03, help="adam learning rate on the log-parameters, > 0")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=int, default=0, help="seed of the random training and held-out scenarios")
     t.add_argument("--json", action="store_true", help="print JSON")
 
     i = sub.add_parser("identify", help="identify a, ω_n, ξ (eq. 3.4) from a frequency sweep of the MJX model")

@@ -2,30 +2,30 @@
 
 from __future__ import annotations
 
-import json
 import pathlib
 import sys
 
 import numpy as np
 
+from reach_jax._cli_common import print_json
 from reach_jax.errors import ReachJaxError
 
 
 def add_parsers(sub) -> None:
     h = sub.add_parser("humanoid", help="select and pose a whole-body reaching posture on a Menagerie robot")
-    h.add_argument("--robot", choices=("g1", "apollo"), default="g1")
+    h.add_argument("--robot", choices=("g1", "apollo"), default="g1", help="Menagerie robot (default g1)")
     h.add_argument("--target", nargs=3, type=float, metavar=("X", "Y", "Z"), required=True,
                    help="reaching point (m), origin on the floor below the pelvis")  # fmt: skip
     h.add_argument("--mm", type=float, help="desired manipulability (default: 70 %% of the reach table's best)")
-    h.add_argument("--hand", choices=("right", "left"), default="right")
+    h.add_argument("--hand", choices=("right", "left"), default="right", help="which arm (default right)")
     h.add_argument("--render", type=pathlib.Path, help="save a picture of the posture (PNG)")
     h.add_argument("--json", action="store_true", help="print the result as JSON")
 
     r = sub.add_parser("remove-obstacle", help="reach, grasp, lift, carry aside and release a box in MJX (§4)")
-    r.add_argument("--robot", choices=("g1", "apollo"), default="g1")
+    r.add_argument("--robot", choices=("g1", "apollo"), default="g1", help="Menagerie robot (default g1)")
     r.add_argument("--at", nargs=2, type=float, metavar=("X", "Y"), required=True, help="box position on the floor (m)")
     r.add_argument("--mass", type=float, default=3.0, help="box mass (kg), default 3")
-    r.add_argument("--hand", choices=("right", "left"), default="right")
+    r.add_argument("--hand", choices=("right", "left"), default="right", help="which arm (default right)")
     r.add_argument("--segment", type=float, default=1.5, help="seconds per motion segment (default 1.5)")
     r.add_argument("--controller", choices=("open-loop", "pi", "damping", "paper"), default="paper",
                    help="balance correction (default paper: the damping loop and PI of Fig. 10 on the "
@@ -59,13 +59,18 @@ def humanoid_cmd(args) -> int:
     mm = args.mm if args.mm is not None else 0.7 * float(np.max(np.asarray(table.mm)))
     target = np.asarray([args.target], np.float32)
     sol = rj.select_postures(target, mm, robot, args.hand, table=table)
+    status = rj.Status(int(sol.status[0]))
+    out = {"robot": robot.name, "target_m": list(args.target), "mm_des": mm, "status": status.name}
+    if not rj.Status.is_ok(status):  # no posture to pose, render or verify
+        if args.json:
+            print_json(out)
+        else:
+            print(f"{robot.name}: target {args.target} m, status {status.name}: {status.meaning}")
+        print(f"reach-jax: no valid posture for the target ({status.name})", file=sys.stderr)
+        return 1
     post = wb.whole_body_posture(robot, sol.theta, sol.q_arm, target, args.hand)
     v = wb.verify(robot, post.qpos, target, args.hand)
-    out = {
-        "robot": robot.name,
-        "target_m": list(args.target),
-        "mm_des": mm,
-        "status": rj.Status(int(sol.status[0])).name,
+    out |= {
         "theta": [float(x) for x in np.asarray(sol.theta[0])],
         "mm_selected": float(sol.mm[0]),
         "mujoco": {k: float(getattr(v, k)[0]) for k in ("hand_error", "mm", "foot_drift", "foot_tilt", "com_margin")},
@@ -80,7 +85,7 @@ def humanoid_cmd(args) -> int:
                                   markers=[(rg.to_world(target[0]), 0.03, (1.0, 0.1, 0.1, 1.0))])  # fmt: skip
         out["render"] = str(render.save_png(args.render, img))
     if args.json:
-        print(json.dumps(out, indent=2))
+        print_json(out)
     else:
         t = out["theta"]
         mj = out["mujoco"]
@@ -99,8 +104,8 @@ def remove_cmd(args) -> int:
 
     from reach_jax.humanoid import removal
 
-    if args.mass <= 0 or args.segment <= 0:
-        raise ReachJaxError("--mass and --segment must be > 0")
+    if not (np.isfinite(args.mass) and args.mass > 0 and np.isfinite(args.segment) and args.segment > 0):
+        raise ReachJaxError(f"--mass ({args.mass:g} kg) and --segment ({args.segment:g} s) must be > 0")
     robot = _robot(args.robot)
     opts = dataclasses.replace(removal.RemovalOptions(), segment=args.segment)
     sim = removal.make_sim(robot, args.hand, opts)
@@ -113,6 +118,7 @@ def remove_cmd(args) -> int:
         "controller": args.controller,
         "success": bool(res.success[0]),
         "fell": bool(res.fell[0]),
+        "diverged": bool(res.diverged[0]),
         "box_final_m": [float(x) for x in res.box_final[0]],
         "box_lifted_m": float(res.lifted[0]),
         "peak_zmp_margin_m": float(res.peak_zmp_margin[0]),
@@ -128,9 +134,13 @@ def remove_cmd(args) -> int:
     if args.video is not None:
         out["video"] = str(removal.save_video(res, args.video))
     if args.json:
-        print(json.dumps(out, indent=2))
+        print_json(out)
     else:
-        verdict = "removed" if out["success"] else ("FELL" if out["fell"] else "NOT removed")
+        verdict = (
+            "removed"
+            if out["success"]
+            else ("DIVERGED" if out["diverged"] else "FELL" if out["fell"] else "NOT removed")
+        )
         print(f"{robot.name}: {args.mass:g} kg box at {args.at} m: {verdict}")
         print(f"  box ends at {np.round(out['box_final_m'], 3).tolist()} m, lifted {out['box_lifted_m'] * 100:.1f} cm")
         print(f"  peak ZMP margin {out['peak_zmp_margin_m'] * 1e3:.0f} mm, foot lift "

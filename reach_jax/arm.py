@@ -12,6 +12,7 @@ joint limits by clipping, a fixed iteration budget.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +23,7 @@ from reach_jax.kinematics import arm_fk, arm_jacobian, rot_x, rot_y
 from reach_jax.linalg import full_precision
 from reach_jax.manipulability import log_manipulability_reg, manipulability_from_jacobian
 from reach_jax.robot import ArmChain
+from reach_jax.validate import in_range
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +50,15 @@ class ArmIKOptions:
     pos_tol: float = 1e-4
     rot_tol: float = 1e-3
     ascend: bool = True
+
+    def __post_init__(self):
+        r = functools.partial(in_range, "ArmIKOptions")
+        r("n_iter", self.n_iter, 0, integer=True)
+        r("n_polish", self.n_polish, 0, integer=True)
+        r("damping", self.damping, 0.0)
+        r("null_gain", self.null_gain, 0.0)
+        for name in ("max_step", "pos_tol", "rot_tol"):
+            r(name, getattr(self, name), 0.0, low_open=True)
 
 
 @full_precision

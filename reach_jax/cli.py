@@ -12,25 +12,26 @@ import dataclasses
 import functools
 import json
 import math
+import os
 import pathlib
 import sys
 import time
 
 import numpy as np
 
+from reach_jax._cli_common import CLIError, finite_or_none, note, plural, print_json
 from reach_jax.errors import ReachJaxError
 
 CHUNK = 65_536
-
-
-class CLIError(ReachJaxError):
-    """A command-line input error (file missing, bad columns)."""
+HANDS = ("right", "left")
+OUTPUT_OPTIONS = ("out", "plot", "save", "render", "frame", "video")  # every option that names a file to write
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="reach-jax", description="Humanoid reaching-posture selection and balance control (Lee & Oh) in JAX."
     )
+    p.add_argument("--version", action="version", version=f"reach-jax {_version()}")
     sub = p.add_subparsers(dest="cmd", required=True)
 
     s = sub.add_parser("solve", help="select the posture for one target or a CSV of targets")
@@ -52,17 +53,18 @@ def _parser() -> argparse.ArgumentParser:
     _cli_humanoid.add_parsers(sub)
 
     t = sub.add_parser("table", help="build (or load from cache) the reach table g of eq. 2.3")
-    t.add_argument("--hand", default="right")
-    t.add_argument("--out", type=pathlib.Path, help="also save it to this .npz")
+    t.add_argument("--hand", choices=HANDS, default="right", help="which arm (default right)")
+    t.add_argument("--out", type=pathlib.Path, help="also save it to this file (NumPy .npz format, name as given)")
     t.add_argument("--rebuild", action="store_true", help="ignore the cache")
-    t.add_argument("--json", action="store_true")
+    t.add_argument("--json", action="store_true", help="print JSON")
 
     b = sub.add_parser("bench", help="benchmarks: posture, full, table, rollout, tune, energy, all",
                        description="Compile and run time apart, median [min–max] of --repeat calls, peers side by "
                                    "side. Figures and how they were taken: benchmarks/RESULTS.md.")  # fmt: skip
-    b.add_argument("what", choices=["posture", "full", "table", "rollout", "tune", "energy", "all"])
+    b.add_argument("what", choices=["posture", "full", "table", "rollout", "tune", "energy", "all"],
+                   help="which benchmark (all: every one in turn)")  # fmt: skip
     b.add_argument("--batch", type=int, nargs="+", help="batch sizes (posture, full, rollout); default per benchmark")
-    b.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    b.add_argument("--dtype", choices=["float32", "float64"], default="float32", help="float type (default float32)")
     b.add_argument("--device", choices=["cpu", "gpu"], help="run on this JAX backend (default: JAX's default)")
     b.add_argument("--devices", help="posture, rollout: split the batch over 1, 2, 4, … local devices up to N "
                                      "('all' or N); report throughput and scaling efficiency per count")  # fmt: skip
@@ -96,7 +98,7 @@ def _parser() -> argparse.ArgumentParser:
 def _posture_args(s: argparse.ArgumentParser) -> None:
     """Options shared by ``solve`` and ``motion``."""
     s.add_argument("--mm", type=float, default=0.04, help="desired manipulability √det(JJᵀ) (default 0.04)")
-    s.add_argument("--hand", default="right", help="right or left")
+    s.add_argument("--hand", choices=HANDS, default="right", help="which arm (default right)")
     s.add_argument("--orientation", nargs=3, type=float, default=(0.0, 0.0, 0.0), metavar=("RX", "RY", "RZ"),
                    help="hand orientation in the reach frame (degrees)")  # fmt: skip
     s.add_argument("--theta0", nargs=3, type=float, default=(0.0, 0.0, 0.0), metavar=("H", "PITCH", "YAW"),
@@ -111,17 +113,23 @@ def _posture_args(s: argparse.ArgumentParser) -> None:
     s.add_argument("--payload", type=float, default=0.0, help="obstacle mass in the hand, kg (energy objective)")
     s.add_argument("--energy-measure", choices=["positive", "signed", "squared"], default="positive",
                    help="energy measure: positive work (default), signed work (the paper), or ∫τ² dt")  # fmt: skip
-    s.add_argument("--energy-weight", type=float, default=1.0, help="weight of the energy term for 'weighted'")
+    s.add_argument("--energy-weight", type=float, default=1.0, help="weight (≥ 0) of the energy term for 'weighted'")
 
 
 # ----------------------------------------------------------------------------- solve
 
 
 def _read_targets(path: pathlib.Path) -> np.ndarray:
+    """(N, 3) targets from a CSV of x,y,z (m); header optional; a UTF-8 byte-order mark (Excel) is fine."""
+    if path.is_dir():
+        raise CLIError(f"{path}: is a folder, not a CSV file")
     if not path.exists():
         raise CLIError(f"{path}: no such file")
-    with path.open(newline="") as f:
-        rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as f:
+            rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise CLIError(f"{path}: not a UTF-8 text CSV file ({type(e).__name__})") from None
     if not rows:
         raise CLIError(f"{path}: empty file")
     first = 1
@@ -151,19 +159,19 @@ def _is_number(s: str) -> bool:
 
 
 def _options(args):
-    """SolverOptions from the objective flags (validated)."""
+    """SolverOptions from the objective flags, validated; the notes on stderr print once per command."""
     from reach_jax.energy import EnergyOptions
     from reach_jax.solver import SolverOptions
 
     if not np.isfinite(args.payload) or args.payload < 0:
-        raise CLIError(f"--payload must be a finite mass ≥ 0 kg, got {args.payload}")
+        raise CLIError(f"--payload must be a finite mass ≥ 0 kg, got {args.payload:g}")
+    if not np.isfinite(args.energy_weight) or args.energy_weight < 0:
+        raise CLIError(f"--energy-weight must be a finite number ≥ 0, got {args.energy_weight:g}")
     if args.objective == "displacement" and args.payload:
-        print(
-            "reach-jax: note: --payload only changes the posture with --objective energy or weighted", file=sys.stderr
-        )
+        note("--payload only changes the posture with --objective energy or weighted")
     if args.energy_measure == "signed" and args.objective == "energy":
-        print("reach-jax: note: signed work is the change of potential energy; minimising it lowers the pelvis "
-              "as far as the bounds allow", file=sys.stderr)  # fmt: skip
+        note("signed work is the change of potential energy; minimising it lowers the pelvis as far as the bounds "
+              "allow")  # fmt: skip
     energy = EnergyOptions(measure=args.energy_measure)
     return SolverOptions(objective=args.objective, energy_weight=args.energy_weight, energy=energy)
 
@@ -173,14 +181,14 @@ def _theta0(args) -> np.ndarray:
     return np.array([args.theta0[0], math.radians(args.theta0[1]), math.radians(args.theta0[2])])
 
 
-def _energies(targets, sol, args, robot) -> np.ndarray:
+def _energies(targets, sol, args, robot, options) -> np.ndarray:
     """Exact energy (J, or N²·s for "squared") of each selected posture under the chosen measure and payload."""
 
     import jax.numpy as jnp
 
     from reach_jax.posture import energies_of_postures
 
-    opts = dataclasses.replace(_options(args).energy, smoothing=0.0)
+    opts = dataclasses.replace(options.energy, smoothing=0.0)
     dt = np.asarray(sol.theta).dtype
     theta = np.where(np.isfinite(sol.theta), sol.theta, 0.0)
     to = functools.partial(jnp.asarray, dtype=dt)
@@ -192,7 +200,7 @@ def _energies(targets, sol, args, robot) -> np.ndarray:
     return np.where(np.all(np.isfinite(sol.theta), axis=-1), e, np.nan)
 
 
-def _select(args, targets):
+def _select(args, targets, options):
     """Run select_postures in chunks; return (solution as NumPy, robot, elapsed seconds)."""
     import jax
 
@@ -202,7 +210,6 @@ def _select(args, targets):
 
     rj.robot.check_hand(args.hand)
     robot = rj.drc_hubo()
-    options = _options(args)
     if args.table is not None:
         if not args.table.exists():
             raise CLIError(f"{args.table}: no such file")
@@ -241,25 +248,32 @@ def _select(args, targets):
 
 
 def _solve(args) -> int:
+    """Exit status 0 when every target got a valid posture, 1 when some did not (the summary says which)."""
     import reach_jax as rj
 
     targets = np.array([args.target]) if args.target is not None else _read_targets(args.targets)
-    sol, robot, elapsed = _select(args, targets)
+    options = _options(args)
+    sol, robot, elapsed = _select(args, targets, options)
     n = targets.shape[0]
-    energy = _energies(targets, sol, args, robot)
+    energy = _energies(targets, sol, args, robot, options)
     records = [_record(targets[i], sol, i, args, energy[i]) for i in range(n)]
     if args.out is not None:
         _write_csv(args.out, records)
+    failed = [i for i, r in enumerate(records) if not r["ok"]]
     if args.json:
-        print(json.dumps(records[0] if n == 1 and args.targets is None else records, indent=2))
-    elif n == 1 and args.out is None:
+        print_json(records[0] if n == 1 and args.targets is None else records)
+    elif args.target is not None and args.out is None:
         print(_pretty(records[0], robot))
     else:
         counts = rj.Status.counts(sol.status)
-        print(f"{n} targets in {elapsed:.2f} s: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+        print(f"{plural(n, 'target')} in {elapsed:.2f} s: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
         if args.out is not None:
             print(f"wrote {args.out}")
-    return 0
+    if failed:
+        rows = ", ".join(str(i + 1) for i in failed[:20]) + (", …" if len(failed) > 20 else "")
+        where = "the target" if n == 1 else f"{plural(len(failed), 'target')} of {n} (rows {rows})"
+        print(f"reach-jax: {where}: no valid posture (see status)", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _record(target, sol, i, args, energy=float("nan")) -> dict:
@@ -300,14 +314,16 @@ def _write_csv(path: pathlib.Path, records: list[dict]) -> None:
 
 
 def _pretty(r: dict, robot) -> str:
+    import reach_jax as rj
+
     th = r["theta"]
     deg = [None if v is None else math.degrees(v) for v in th[1:]]
     lines = [
         f"target          {r['target_m'][0]:+.3f} {r['target_m'][1]:+.3f} {r['target_m'][2]:+.3f} m   "
         f"({r['hand']} hand, desired manipulability {r['mm_des']:.4f})",
-        f"status          {r['status']}",
+        f"status          {r['status']}: {rj.Status[r['status']].meaning}",
     ]
-    if th[0] is not None:
+    if r["ok"]:
         lines += [
             f"pelvis height   θ1 = {th[0]:+.3f} m  (hip {float(robot.theta01) + th[0]:.3f} m above the floor)",
             f"pelvis pitch    θ2 = {deg[0]:+.1f}°",
@@ -330,29 +346,33 @@ def _pretty(r: dict, robot) -> str:
 
 
 def _motion(args) -> int:
+    """Exit status 1 when the target has no valid posture (no motion, no plot)."""
     import reach_jax as rj
     from reach_jax.motion import MotionOptions, reaching_motions
 
     if args.samples < 2:
         raise CLIError(f"--samples must be ≥ 2, got {args.samples}")
+    if not (np.isfinite(args.duration) and args.duration > 0):
+        raise CLIError(f"--duration must be > 0 s, got {args.duration:g}")
     target = np.array([args.target])
-    sol, robot, _ = _select(args, target)
+    sol, robot, _ = _select(args, target, _options(args))
     status = rj.Status(int(sol.status[0]))
-    th0 = _theta0(args)
-    opts = MotionOptions(samples=args.samples, duration=args.duration)
-    m = reaching_motions(sol, theta0=th0.astype(np.asarray(sol.theta).dtype), robot=robot, hand=args.hand, options=opts)
-    m = {k: np.asarray(v)[0] for k, v in vars(m).items()}
+    th0 = _theta0(args).astype(np.asarray(sol.theta).dtype)
+
+    def motion(samples):
+        opts = MotionOptions(samples=samples, duration=args.duration)
+        m = reaching_motions(sol, theta0=th0, robot=robot, hand=args.hand, options=opts)
+        return {k: np.asarray(v)[0] for k, v in vars(m).items()}
 
     def f(x):
         return [None if not np.isfinite(v) else round(float(v), 6) for v in np.atleast_1d(x)]
 
-    out = {
-        "target_m": [float(v) for v in args.target],
-        "status": status.name,
-        "ok": bool(rj.Status.is_ok(status)),
-        "duration_s": f(m["duration"])[0],
-        "stretched": bool(m["stretched"]),
-        "timeline": [
+    out = {"target_m": [float(v) for v in args.target], "status": status.name, "ok": bool(rj.Status.is_ok(status))}
+    if out["ok"]:
+        m = motion(args.samples)
+        out["duration_s"] = f(m["duration"])[0]
+        out["stretched"] = bool(m["stretched"])
+        out["timeline"] = [
             {
                 "t_s": f(m["t"][k])[0],
                 "theta": f(m["theta"][k]),
@@ -361,29 +381,37 @@ def _motion(args) -> int:
                 "hand_m": f(m["hand"][k]),
             }  # fmt: skip
             for k in range(args.samples)
-        ],
-    }
-    if args.plot is not None and out["ok"]:
-        _plot_motion(args.plot, m)
+        ]
+        if args.plot is not None:  # dense, whatever --samples is: a coarse polyline hides near-singular dips
+            _plot_motion(args.plot, motion(PLOT_SAMPLES), m)
+            out["plot"] = str(args.plot)
     if args.json:
-        print(json.dumps(out, indent=2))
-        return 0
-    print(f"target {args.target[0]:+.3f} {args.target[1]:+.3f} {args.target[2]:+.3f} m: {status.name}")
+        print_json(out)
+    else:
+        print(f"target {args.target[0]:+.3f} {args.target[1]:+.3f} {args.target[2]:+.3f} m: {status.name}"
+              + ("" if out["ok"] else f" ({status.meaning})"))  # fmt: skip
+        if out["ok"]:
+            note = " (stretched to respect the speed limits)" if out["stretched"] else ""
+            print(f"sinusoidal reaching motion over {out['duration_s']:.2f} s{note}")
+            print("   t (s)   θ1 (m)  θ2 (°)  θ3 (°)     MM    hand x, y, z (m)")
+            for row in out["timeline"]:
+                th, h = row["theta"], row["hand_m"]
+                print(f"  {row['t_s']:6.2f}  {th[0]:+.3f}  {math.degrees(th[1]):+6.1f}  {math.degrees(th[2]):+6.1f}  "
+                      f"{row['mm']:.4f}   {h[0]:+.3f} {h[1]:+.3f} {h[2]:+.3f}")  # fmt: skip
+            if args.plot is not None:
+                print(f"wrote {args.plot}")
     if not out["ok"]:
-        return 0
-    note = " (stretched to respect the speed limits)" if out["stretched"] else ""
-    print(f"sinusoidal reaching motion over {out['duration_s']:.2f} s{note}")
-    print("   t (s)   θ1 (m)  θ2 (°)  θ3 (°)     MM    hand x, y, z (m)")
-    for row in out["timeline"]:
-        th, h = row["theta"], row["hand_m"]
-        print(f"  {row['t_s']:6.2f}  {th[0]:+.3f}  {math.degrees(th[1]):+6.1f}  {math.degrees(th[2]):+6.1f}  "
-              f"{row['mm']:.4f}   {h[0]:+.3f} {h[1]:+.3f} {h[2]:+.3f}")  # fmt: skip
-    if args.plot is not None:
-        print(f"wrote {args.plot}")
+        extra = " and no plot was written" if args.plot is not None else ""
+        print(f"reach-jax: the target has no valid posture ({status.name}){extra}", file=sys.stderr)
+        return 1
     return 0
 
 
-def _plot_motion(path: pathlib.Path, m: dict) -> None:
+PLOT_SAMPLES = 401
+
+
+def _plot_motion(path: pathlib.Path, m: dict, printed: dict) -> None:
+    """The dense motion ``m`` as curves, the printed samples as dots on the manipulability curve."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -391,6 +419,8 @@ def _plot_motion(path: pathlib.Path, m: dict) -> None:
 
     fig, (a, b) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
     a.plot(m["t"], m["mm"], color="k")
+    a.plot(printed["t"], printed["mm"], "o", color="k", ms=3, label="printed samples")
+    a.legend(fontsize=8)
     a.set_ylabel("manipulability √det(JJᵀ)")
     a.set_title("Reaching motion (cf. Fig. 6)")
     b.plot(m["t"], m["theta"][:, 0], label="θ1 height (m)")
@@ -413,8 +443,7 @@ def _table(args) -> int:
     t0 = time.perf_counter()
     table = rj.build_table(robot, args.hand) if args.rebuild else rj.reach_table(robot, args.hand)
     el = time.perf_counter() - t0
-    if args.out is not None:
-        rj.save_table(table, args.out)
+    written = rj.save_table(table, args.out) if args.out is not None else None
     info = {
         "hand": args.hand,
         "distances_m": [float(table.distances[0]), float(table.distances[-1]), int(table.distances.size)],
@@ -424,15 +453,18 @@ def _table(args) -> int:
         "mm_max": table.mm_max,
         "seconds": el,
         "cache_dir": str(rj.table.cache_dir()),
+        "out": None if written is None else str(written),
     }
     if args.json:
-        print(json.dumps(info, indent=2))
+        print_json(info)
     else:
         print(
             f"reach table ({args.hand} hand): {info['cells']} cells, distances {info['distances_m'][0]:.2f}–"
             f"{info['distances_m'][1]:.2f} m, orientations ±{info['angles_deg'][1]:.0f}° on x, y, z; "
             f"{info['reachable_fraction']:.0%} reachable, max manipulability {info['mm_max']:.4f}; {el:.1f} s"
         )
+        if written is not None:
+            print(f"wrote {written}")
     return 0
 
 
@@ -486,10 +518,10 @@ def _bench_report(args, results: dict, problems: list, log) -> int:
     argv = [pathlib.Path(a).name if pathlib.Path(a).is_absolute() else a for a in sys.argv[1:]]  # no local paths
     out = {"command": "reach-jax " + " ".join(argv) if argv else None, "results": results, "problems": problems}
     if args.save is not None:
-        args.save.write_text(json.dumps(out, indent=2))
+        args.save.write_text(json.dumps(finite_or_none(out), indent=2, allow_nan=False))
         log(f"wrote {args.save}")
     if args.output == "json":
-        print(json.dumps(out, indent=2))
+        print_json(out)
     for p in problems:
         print(f"reach-jax bench: check failed: {p}", file=sys.stderr)
     return 1 if problems else 0
@@ -555,13 +587,39 @@ def _tuple(x):
     return None if x is None else tuple(x)
 
 
+def _check_outputs(args) -> None:
+    """Every output file named on the command line must be writable, checked before any work starts."""
+    for name in OUTPUT_OPTIONS:
+        path = getattr(args, name, None)
+        if path is None:
+            continue
+        flag = "--" + name
+        parent = path.parent if str(path.parent) else pathlib.Path(".")
+        if path.is_dir():
+            raise CLIError(f"{flag} {path}: is a folder; give a file name")
+        if not parent.is_dir():
+            raise CLIError(f"{flag} {path}: folder {parent} does not exist")
+        if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+            raise CLIError(f"{flag} {path}: not writable")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("reach_jax")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    if args.cmd != "bench":  # bench measures compile times: it must compile, not load
-        from reach_jax.cache import enable_compilation_cache
-
-        enable_compilation_cache()  # a second call skips the compile (~25 s solve, ~1 min balance)
     try:
+        _check_outputs(args)
+        if args.cmd != "bench":  # bench measures compile times: it must compile, not load
+            from reach_jax.cache import enable_compilation_cache
+
+            enable_compilation_cache()  # a second call skips the compile (and, for balance, the tracing: ~5 s)
         from reach_jax import _cli_balance as cb
         from reach_jax import _cli_humanoid as ch
 
@@ -572,6 +630,9 @@ def main(argv=None) -> int:
     except ReachJaxError as e:
         print(f"reach-jax: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a file the checks above could not foresee (disk full, removed meanwhile)
+        print(f"reach-jax: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
 

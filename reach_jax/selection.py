@@ -19,7 +19,7 @@ import numpy as np
 from reach_jax import sharding
 from reach_jax import validate as V
 from reach_jax.arm import ArmIKOptions, best_of_seeds, reach_rotation, seed_configs
-from reach_jax.errors import ShapeError
+from reach_jax.errors import ShapeError, UnknownNameError
 from reach_jax.implicit import attach
 from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
 from reach_jax.linalg import full_precision
@@ -330,22 +330,48 @@ def select_posture_two_hands(
 # ----------------------------------------------------------------------------- batch wrappers
 
 
-@functools.partial(jax.jit, static_argnames=("hand", "options"))
-def _solve_pelvis_batch(targets, l0, theta0, weights, payload, robot, hand, options):
+def _mask_invalid(sol: PostureSolution) -> PostureSolution:
+    """NaN in the posture fields (θ, λ, q_arm, mm, hand_error) of every lane whose status is not a valid answer.
+
+    A failed lane's last iterate is no answer, and it depends on how the lane was solved (the
+    fallback's chunking): the batched entry points never return it. ``status``, ``l0``, ``kkt`` and
+    ``iterations`` stay, to tell why.
+    """
+    ok = Status.is_ok_jax(sol.status)
+
+    def nan(x):
+        if x is None:
+            return None
+        keep = ok.reshape(ok.shape + (1,) * (x.ndim - ok.ndim))
+        return jnp.where(keep, x, jnp.asarray(jnp.nan, x.dtype))
+
+    return dataclasses.replace(
+        sol, theta=nan(sol.theta), lam=nan(sol.lam), q_arm=nan(sol.q_arm), mm=nan(sol.mm),
+        hand_error=nan(sol.hand_error),
+    )  # fmt: skip
+
+
+def _finish(sol: PostureSolution, invalid: str) -> PostureSolution:
+    return _mask_invalid(sol) if invalid == "nan" else sol
+
+
+@functools.partial(jax.jit, static_argnames=("hand", "options", "invalid"))
+def _solve_pelvis_batch(targets, l0, theta0, weights, payload, robot, hand, options, invalid="nan"):
     def one(t, l, t0, w, p):
         return solve_pelvis_one(t, l, t0, w, robot, hand, options, p)
 
-    return jax.vmap(one)(targets, l0, theta0, weights, payload)
+    return _finish(jax.vmap(one)(targets, l0, theta0, weights, payload), invalid)
 
 
-@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol"))
+@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "invalid"))
 def _select_batch(
-    targets, mm_des, orientation, theta0, weights, payload, robot, table, hand, options, ik_options, mm_rtol
-):
+    targets, mm_des, orientation, theta0, weights, payload, robot, table, hand, options, ik_options, mm_rtol,
+    invalid="nan",
+):  # fmt: skip
     def one(t, m, o, t0, w, p):
         return select_posture(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, payload=p)
 
-    return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload)
+    return _finish(jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload), invalid)
 
 
 @functools.partial(jax.jit, static_argnames=("options", "ik_options", "mm_rtol"))
@@ -355,7 +381,10 @@ def _select_two_batch(
     def one(t, m, o, t0, w, p):
         return select_posture_two_hands(t, m, o, t0, w, robot, tables, options, ik_options, mm_rtol, payload=p)
 
-    return jax.vmap(one)(targets, mm_des, orientations, theta0, weights, payload)
+    return _mask_invalid(jax.vmap(one)(targets, mm_des, orientations, theta0, weights, payload))
+
+
+INVALID = ("nan", "keep")
 
 
 def _common(targets, theta0, weights, robot, *extra):
@@ -365,6 +394,7 @@ def _common(targets, theta0, weights, robot, *extra):
     th0 = V.per_lane(theta0, n, "theta0", 3, default=np.zeros(3))
     w = V.per_lane(weights, n, "weights", 3, default=np.ones(3))
     V.positive(w, "weights")
+    V.within_bounds(th0, robot.theta_min, robot.theta_max, "theta0", ("θ1 (m)", "θ2 (rad)", "θ3 (rad)"))
     dtype = V.float_dtype(targets, theta0, weights, *extra)
     return robot.astype(dtype), t, n, th0, w, dtype
 
@@ -413,7 +443,7 @@ def solve_pelvis(
     if options.starts == 1 or not host_fallback():
         return sharding.call(_solve_pelvis_batch, args, (robot, hand, options), devices)
     sol = sharding.call(_solve_pelvis_batch, args, (robot, hand, dataclasses.replace(options, starts=1)), devices)
-    return _fallback_start(sol, args, robot, hand, options)
+    return _fallback_start(sol, args, robot, hand, options)  # failed lanes were NaN already; re-solved ones merge in
 
 
 def host_fallback() -> bool:
@@ -482,6 +512,7 @@ def select_postures(
     mm_rtol: float = 0.02,
     payload=None,
     devices: Devices = None,
+    invalid: str = "nan",
 ) -> PostureSolution:
     """Batched full posture selection (paper Fig. 4 plus arm IK), jitted.
 
@@ -497,8 +528,12 @@ def select_postures(
         options: solver settings, including the objective (displacement or energy).
         mm_rtol: converged lanes have mm ≥ mm_des·(1 − mm_rtol).
         devices: split the batch over several devices (:mod:`reach_jax.sharding`).
+        invalid: "nan" (default): lanes whose status is not a valid answer get NaN posture fields;
+            "keep": they keep the solver's last iterate (for diagnosis, never an answer).
     """
     check_hand(hand)
+    if invalid not in INVALID:
+        raise UnknownNameError(f"invalid: {invalid!r} is not one of {INVALID}")
     sharding.resolve_devices(devices)
     base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
     robot, t, n, th0, w, dtype = _common(targets, theta0, weights, base, mm_des)
@@ -510,7 +545,7 @@ def select_postures(
     return sharding.call(
         _select_batch,
         [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))],
-        (robot, table, hand, options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol)),
+        (robot, table, hand, options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol), invalid),
         devices,
     )
 

@@ -2,7 +2,7 @@
 
 Unknowns Q = (θ1, θ2, θ3, λ_1..λ_m), one λ per hand (m = 1, or 2 for
 two-hand reaching, Fig. 7c). Residual X = h(Q) (eq. 2.9), error Q_e = −h(Q),
-step (eq. 2.11, Gauss–Newton meant, ERRATA.md)
+step (eq. 2.11, Gauss–Newton meant: docs/derivations.md#eq-211-gauss-newton-step)
 
     ΔQ = (Jᵀ W_E J + W_N)⁻¹ Jᵀ W_E Q_e,    J = ∂h/∂Q,
 
@@ -25,6 +25,7 @@ Extensions over the paper, all inside a fixed iteration budget (no
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax.numpy as jnp
 from jax import lax
@@ -34,6 +35,7 @@ from reach_jax.energy import EnergyOptions
 from reach_jax.errors import UnknownNameError
 from reach_jax.posture import constraint_terms, shoulder_terms
 from reach_jax.status import Status
+from reach_jax.validate import in_range
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +119,20 @@ class SolverOptions:
             raise UnknownNameError(f"SolverOptions.objective: {self.objective!r} is not one of {OBJECTIVES}")
         if self.start not in STARTS:
             raise UnknownNameError(f"SolverOptions.start: {self.start!r} is not one of {STARTS}")
+        r = functools.partial(in_range, "SolverOptions")
+        r("max_iter", self.max_iter, 1, integer=True)
+        r("unroll", self.unroll, 1, integer=True)
+        r("starts", self.starts, 1, 2, integer=True)
+        r("damping", self.damping, 0.0)
+        r("max_step", self.max_step, 0.0, low_open=True)
+        r("reach_tol", self.reach_tol, 0.0)
+        r("energy_weight", self.energy_weight, 0.0)
+        r("energy_reg", self.energy_reg, 0.0)
+        if self.tol is not None:
+            r("tol", self.tol, 0.0, low_open=True)
+        if self.residual_weights is not None:
+            for w in self.residual_weights:
+                r("residual_weights", w, 0.0, low_open=True)
 
     def first_start(self) -> str:
         """The start "auto" resolves to ("theta0"), or ``start`` itself."""

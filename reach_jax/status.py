@@ -33,6 +33,11 @@ class Status(enum.IntEnum):
     MM_SHORTFALL = 8
     """The hand is on the target but the achieved manipulability is below mm_des − tolerance."""
 
+    @property
+    def meaning(self) -> str:
+        """One line on what this outcome means for the user."""
+        return _MEANING[self]
+
     @classmethod
     def is_ok(cls, status) -> np.ndarray:
         """Boolean mask of lanes whose answer is valid (CONVERGED or BOUND_LIMITED)."""
@@ -49,3 +54,16 @@ class Status(enum.IntEnum):
         """Number of lanes per status name (only the codes present)."""
         s = np.asarray(status).ravel()
         return {cls(int(v)).name: int(n) for v, n in zip(*np.unique(s, return_counts=True))}
+
+
+_MEANING = {
+    Status.CONVERGED: "a valid posture: the constrained minimum of the pelvis displacement",
+    Status.BOUND_LIMITED: "a valid posture whose optimum lies on a pelvis bound",
+    Status.UNREACHABLE: "no pelvis posture within the bounds brings the shoulder to the distance needed",
+    Status.MM_TOO_HIGH: "the desired manipulability exceeds what the arm reaches at this orientation",
+    Status.NONFINITE_INPUT: "a NaN or inf in this target's inputs",
+    Status.MAX_ITER: "the solver ran out of iterations: no posture is returned",
+    Status.NOT_MINIMUM: "the solver stopped at a maximum or saddle, not a minimum: no posture is returned",
+    Status.ARM_IK_FAILED: "the arm could not put the hand on the target at the selected pelvis posture",
+    Status.MM_SHORTFALL: "the hand reaches the target, but below the desired manipulability",
+}

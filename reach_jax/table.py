@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -174,9 +175,17 @@ def _cache_key(robot: HumanoidModel, hand: str, distances, angles) -> str:
     return h.hexdigest()[:20]
 
 
-def save_table(table: ReachTable, path) -> None:
+def save_table(table: ReachTable, path) -> pathlib.Path:
+    """Write ``table`` to ``path`` exactly as named (NumPy's ``.npz`` format; no suffix is added); return the path."""
+    path = pathlib.Path(path)
+    with path.open("wb") as f:
+        _write_npz(table, f)
+    return path
+
+
+def _write_npz(table: ReachTable, f) -> None:
     np.savez_compressed(
-        path,
+        f,
         distances=np.asarray(table.distances),
         angles=np.asarray(table.angles),
         mm=np.asarray(table.mm),

@@ -88,7 +88,47 @@ def _refuse(a, name: str, bad_if, want: str) -> None:
     a = a if xp is jnp else np.asarray(a)
     bad = xp.isfinite(a) & bad_if(a)
     if bool(xp.any(bad)):
-        raise InvalidParameterError(f"{name}: must be {want}, got {np.asarray(a)[np.asarray(bad)].ravel()[0]!r}")
+        raise InvalidParameterError(f"{name}: must be {want}, got {_num(np.asarray(a)[np.asarray(bad)].ravel()[0])}")
+
+
+def _num(x) -> str:
+    """A number for a message: ``-0.04``, not ``np.float64(-0.04)``."""
+    x = np.asarray(x).item()
+    return f"{x:g}" if isinstance(x, float) else repr(x)
+
+
+def in_range(owner: str, name: str, value, low=None, high=None, *, low_open=False, integer=False) -> None:
+    """Raise InvalidParameterError unless ``value`` is a finite number in [low, high] ((low, high] if ``low_open``).
+
+    For the scalar fields of options dataclasses (``SolverOptions.max_iter`` …): the message names
+    the field and its valid range.
+    """
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    ok = ok and bool(np.isfinite(value)) and (not integer or float(value) == int(value))
+    if ok and low is not None:
+        ok = value > low if low_open else value >= low
+    if ok and high is not None:
+        ok = value <= high
+    if not ok:
+        lo = "" if low is None else f"{'>' if low_open else '≥'} {low:g}"
+        hi = "" if high is None else f"≤ {high:g}"
+        want = " and ".join(x for x in (lo, hi) if x) or "finite"
+        kind = "an integer" if integer else "a number"
+        raise InvalidParameterError(f"{owner}.{name} must be {kind} {want}, got {value!r}")
+
+
+def within_bounds(a, low, high, name: str, labels, slack: float = 1e-6) -> None:
+    """Raise InvalidParameterError if a finite (..., k) entry of ``a`` lies outside [low, high] (k,) by > ``slack``."""
+    xp = _xp(a)
+    a = a if xp is jnp else np.asarray(a)
+    low, high = np.asarray(low, np.float64), np.asarray(high, np.float64)
+    bad = xp.isfinite(a) & ((a < low - slack) | (a > high + slack))
+    if bool(xp.any(bad)):
+        k = int(np.nonzero(np.any(np.asarray(bad).reshape(-1, low.size), axis=0))[0][0])
+        v = np.asarray(a).reshape(-1, low.size)[np.asarray(bad).reshape(-1, low.size)[:, k], k][0]
+        raise InvalidParameterError(
+            f"{name}: {labels[k]} = {_num(v)} lies outside the robot's bounds [{low[k]:g}, {high[k]:g}]"
+        )
 
 
 def to_jax(a, dtype) -> jax.Array:

@@ -325,4 +325,5 @@ def test_property_lanes_independent_of_batch(robot, lanes, perm_seed):
     P = np.asarray(rj.shoulder_position(jnp.asarray(theta), robot, "right"))
     ok = rj.Status.is_ok(a.status)[:n]
     assert np.all(np.abs(np.linalg.norm(T - P, axis=1) - l0)[ok] < _DIST_TOL)
-    assert np.all((theta >= lo) & (theta <= hi))
+    assert np.all((theta[ok] >= lo) & (theta[ok] <= hi))
+    assert np.all(np.isnan(theta[~ok]))  # a lane without an answer has no posture

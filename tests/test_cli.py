@@ -51,12 +51,15 @@ def test_solve_batch_csv(capsys, tmp_path, table_file):
     rc, out, err = _run(
         capsys, "solve", "--targets", str(src), "--mm", "0.04", "--table", str(table_file), "--out", str(dst)
     )
-    assert rc == 0, err
+    assert rc == 1, err  # one target has no posture: the command says so by its exit status
+    assert "1 target of 3 (rows 3): no valid posture" in err
     rows = list(csv.DictReader(dst.open()))
     assert len(rows) == 3
     assert [float(rows[i]["x"]) for i in range(3)] == [p[0] for p in pts]
     assert rows[2]["status"] == "UNREACHABLE"
     assert math.isfinite(float(rows[0]["theta1_m"]))
+    # A failed row carries its status only: no posture, no hand error, no energy that look like answers.
+    assert all(rows[2][k] == "" for k in ("theta1_m", "theta2_rad", "q1_rad", "mm", "hand_error_m"))
     assert "3 targets" in out
 
 
@@ -85,8 +88,9 @@ def test_solve_missing_file(capsys, table_file):
 
 
 def test_solve_unknown_hand(capsys, table_file):
-    rc, _, err = _run(capsys, "solve", "--target", "0", "0", "0", "--hand", "middle", "--table", str(table_file))
-    assert rc == 2 and "unknown hand 'middle'" in err
+    with pytest.raises(SystemExit) as e:  # a fixed choice in every command: argparse names the choices
+        _run(capsys, "solve", "--target", "0", "0", "0", "--hand", "middle", "--table", str(table_file))
+    assert e.value.code == 2 and "invalid choice: 'middle'" in capsys.readouterr().err
 
 
 def test_solve_table_for_other_hand(capsys, table_file):
@@ -115,28 +119,92 @@ def test_balance_lift_json_and_plot(capsys, tmp_path):
                         "--plot", str(png))  # fmt: skip
     assert rc == 0, err
     rec = json.loads(out)
-    for key in ("peak_zmp_m", "final_zmp_m", "settling_time_s", "inside_support", "foot_lifted"):
+    for key in ("peak_zmp_m", "final_zmp_m", "settling_time_s", "inside_support", "foot_lifted", "diverged"):
         assert key in rec
-    assert rec["inside_support"] is True and rec["foot_lifted"] is False
+    assert rec["inside_support"] is True and rec["foot_lifted"] is False and rec["diverged"] is False
     assert 0.01 < rec["peak_zmp_m"] < 0.14  # the payload moves the ZMP by centimetres, still on the soles
     assert rec["final_zmp_m"] < 0.005  # and the PI compensator brings it back
     assert png.stat().st_size > 10_000  # a real figure, not an empty file
 
 
+def test_balance_diverged_push_fails_every_check_and_exits_1(capsys):
+    """A 1 MN push blows the simulation up (NaN state; the sensor ZMP reads 0 there): reported as diverged, never
+    as settled or inside the support; the JSON is strict (null, not NaN) and comes before the exit status 1.
+    The same 5 s horizon as the lift above: the exported program is reused."""
+    rc, out, err = _run(capsys, "balance", "--scenario", "push", "--force=-1e6", "--duration", "5", "--json")
+    rec = json.loads(out)
+    assert rc == 1 and "diverged" in err
+    assert rec["diverged"] is True
+    assert rec["settled"] is False and rec["inside_support"] is False
+    assert rec["foot_lifted"] is True and rec["slipped"] is True
+    assert rec["peak_zmp_m"] is None and rec["max_foot_lift_m"] is None and rec["settling_time_s"] is None
+
+
+def test_balance_second_call_loads_the_exported_program(capsys, monkeypatch):
+    """The rollout and its metrics are traced once per model and horizon and kept on disk: a second call (here
+    with another scenario, which is data) does not trace again."""
+    import jax
+
+    pytest.importorskip("flatbuffers")  # jax.export's serializer
+
+    argv = ("balance", "--scenario", "push", "--force", "30", "--duration", "5", "--json")
+    assert _run(capsys, *argv)[0] == 0
+
+    exports, export = [], jax.export.export
+    monkeypatch.setattr(jax.export, "export", lambda *a, **k: exports.append(a) or export(*a, **k))
+    rc, out, err = _run(capsys, *argv[:4], "40", *argv[5:])
+    assert rc == 0, err
+    assert json.loads(out)["settled"] is True
+    assert exports == []
+
+
+def test_balance_choices_match_the_library():
+    from reach_jax import _cli_balance
+    from reach_jax.balance import scenario
+    from reach_jax.balance import tune as T
+
+    assert _cli_balance.SCENARIOS == scenario.PRESETS
+    assert set(_cli_balance.CONTROLLERS.values()) == set(T.BASELINES)
+
+
 @pytest.mark.parametrize(
     "argv, msg",
     [
-        (("balance", "--scenario", "jump"), "unknown scenario"),
-        (("balance", "--controller", "pid"), "unknown controller"),
         (("balance", "--gains", "missing.json"), "does not exist"),
         (("balance", "--mass", "-3"), "--mass"),
+        (("balance", "--duration", "0"), "--duration 0: must be a number of seconds in (0, 3600]"),
+        (("balance", "--duration", "nan"), "--duration nan"),
+        (("balance", "--force", "inf"), "--force inf: must be a finite force"),
+        (("balance", "--force", "nan"), "--force nan"),
+        (("balance", "--noise", "-0.1"), "--noise"),
         (("identify", "--f1", "1000"), "f0 < f1"),
+        (("identify", "--f0", "5", "--f1", "4"), "need 0 < f0 < f1 < 125 Hz"),
+        (("identify", "--f0", "0"), "need 0 < f0"),
+        (("identify", "--amplitude", "0"), "--amplitude 0: must be a finite number > 0"),
+        (("identify", "--amplitude", "nan"), "--amplitude nan"),
+        (("identify", "--duration", "-1"), "--duration -1"),
+        (("tune", "--lr", "-1"), "--lr -1: must be a finite number > 0"),
+        (("tune", "--lr", "0"), "--lr 0"),
+        (("tune", "--lr", "nan"), "--lr nan"),
+        (("tune", "--steps", "0"), "--steps 0: must be at least 1"),
+        (("tune", "--duration", "0"), "--duration 0: must be a number of seconds in (0, 3600]"),
+        (("tune", "--eval-duration", "-2"), "--eval-duration -2"),
+        (("tune", "--train", "0"), "--train"),
     ],
 )
 def test_balance_bad_inputs_exit_2(capsys, argv, msg):
     rc, out, err = _run(capsys, *argv)
     assert rc == 2
     assert msg in err and out == ""
+    assert err.startswith("reach-jax: error:") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("argv", [("balance", "--scenario", "jump"), ("balance", "--controller", "pid")])
+def test_balance_unknown_names_are_argparse_choices(capsys, argv):
+    with pytest.raises(SystemExit) as e:
+        _run(capsys, *argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "invalid choice" in err and ("lift-release" in err or "open-loop" in err)
 
 
 # ----------------------------------------------------------------------------- energy objective, motion
@@ -145,6 +213,7 @@ def test_balance_bad_inputs_exit_2(capsys, argv, msg):
 def test_solve_energy_objective_uses_less_energy(capsys, table_file):
     """§2.3 from the command line: with a 5 kg payload, the energy-optimal posture costs less (exact measure)."""
     base = ["solve", "--target", "-0.40", "-0.25", "0.10", "--table", str(table_file), "--payload", "5", "--json"]
+    base += ["--mm", "0.03"]  # within what the coarse test table's arm reaches for both postures
     rc, out, err = _run(capsys, *base)
     assert rc == 0, err
     disp = json.loads(out)
@@ -152,10 +221,7 @@ def test_solve_energy_objective_uses_less_energy(capsys, table_file):
     rc, out, err = _run(capsys, *base, "--objective", "energy")
     assert rc == 0, err
     en = json.loads(out)
-    assert disp["ok"], disp["status"]
-    # The pelvis solve must succeed; with the coarse test table the arm may miss mm_des by a little
-    # (MM_SHORTFALL), which does not change the energy of the pelvis posture being compared.
-    assert en["status"] in ("CONVERGED", "BOUND_LIMITED", "MM_SHORTFALL"), en["status"]
+    assert disp["ok"] and en["ok"], (disp["status"], en["status"])
     assert en["objective"] == "energy" and en["energy_measure"] == "positive"
     # The smoothing of the solver's objective (2 J) can cost at most 6 J over the round trip.
     assert en["energy"] <= disp["energy"] + 6.0
@@ -187,3 +253,183 @@ def test_motion_json(capsys, table_file, robot):
 def test_motion_bad_samples(capsys, table_file):
     rc, _, err = _run(capsys, "motion", "--target", "0.3", "-0.3", "0.5", "--samples", "1", "--table", str(table_file))
     assert rc == 2 and "--samples" in err
+
+
+# ----------------------------------------------------------------------------- what a user meets (issue: fresh install)
+
+
+def test_solve_unreachable_single_target(capsys, table_file):
+    """One failed target: JSON has no posture fields, the text says what the status means, exit status 1."""
+    argv = ["solve", "--target", "5", "5", "5", "--table", str(table_file)]
+    rc, out, err = _run(capsys, *argv, "--json")
+    rec = json.loads(out)
+    assert rc == 1 and rec["status"] == "UNREACHABLE" and not rec["ok"]
+    assert rec["theta"] == [None] * 3 and rec["q_arm_rad"] == [None] * 7
+    assert rec["mm"] is None and rec["hand_error_m"] is None and rec["energy"] is None
+    rc, out, err = _run(capsys, *argv)
+    assert rc == 1 and "UNREACHABLE: no pelvis posture" in out and "pelvis height" not in out
+
+
+def test_csv_with_byte_order_mark(capsys, tmp_path, table_file):
+    """Excel's "CSV UTF-8" starts with a byte-order mark: the header still reads as x,y,z."""
+    src = tmp_path / "excel.csv"
+    src.write_bytes("x,y,z\r\n-0.40,-0.25,0.10\r\n".encode("utf-8-sig"))
+    rc, out, err = _run(capsys, "solve", "--targets", str(src), "--table", str(table_file), "--json")
+    assert rc == 0, err
+    assert json.loads(out)[0]["target_m"] == [-0.4, -0.25, 0.1]
+
+
+@pytest.mark.parametrize("kind", ["binary", "folder"])
+def test_csv_binary_or_folder_is_one_line(capsys, tmp_path, table_file, kind):
+    src = tmp_path / "in"
+    if kind == "binary":
+        src.write_bytes(bytes(range(256)) * 4)
+    else:
+        src.mkdir()
+    rc, out, err = _run(capsys, "solve", "--targets", str(src), "--table", str(table_file))
+    assert rc == 2 and out == ""
+    assert err.startswith("reach-jax: error:") and err.count("\n") == 1
+    assert ("not a UTF-8 text CSV" if kind == "binary" else "is a folder") in err
+
+
+OUTPUTS = [
+    ("solve", "--out", ["solve", "--target", "0.3", "-0.3", "0.5"], "_solve"),
+    ("motion", "--plot", ["motion", "--target", "0.3", "-0.3", "0.5"], "_motion"),
+    ("table", "--out", ["table"], "_table"),
+    ("bench", "--save", ["bench", "posture"], "_bench"),
+    ("balance", "--plot", ["balance"], "balance"),
+    ("tune", "--out", ["tune"], "tune"),
+    ("humanoid", "--render", ["humanoid", "--target", "0.3", "-0.15", "0.5"], "humanoid_cmd"),
+    ("remove-obstacle", "--video", ["remove-obstacle", "--at", "0.3", "-0.1"], "remove_cmd"),
+]
+
+
+@pytest.mark.parametrize("cmd, flag, argv, handler", OUTPUTS, ids=[o[0] for o in OUTPUTS])
+def test_output_into_missing_folder_fails_before_work(capsys, tmp_path, monkeypatch, cmd, flag, argv, handler):
+    """A file to write in a folder that does not exist is refused in one line before any work starts."""
+    from reach_jax import _cli_balance, _cli_humanoid, cli
+
+    def work(*_):
+        raise AssertionError("the work started before the output path was checked")
+
+    for mod in (cli, _cli_balance, _cli_humanoid):
+        if hasattr(mod, handler):
+            monkeypatch.setattr(mod, handler, work)
+    path = tmp_path / "no" / "such" / "out.file"
+    rc, out, err = _run(capsys, *argv, flag, str(path))
+    assert rc == 2 and out == ""
+    assert err.startswith("reach-jax: error:") and err.count("\n") == 1
+    assert f"{flag} {path}: folder" in err and "does not exist" in err
+
+
+def test_output_is_a_folder(capsys, tmp_path, table_file):
+    rc, _, err = _run(capsys, "solve", "--target", "0.3", "-0.3", "0.5", "--out", str(tmp_path))
+    assert rc == 2 and "is a folder" in err
+
+
+def test_table_out_writes_the_name_given(capsys, tmp_path, monkeypatch, small_table):
+    """No silent ``.npz`` suffix: the file is where the user said, and the command says so."""
+    import reach_jax as rj
+
+    monkeypatch.setattr(rj, "reach_table", lambda robot, hand: small_table)
+    dst = tmp_path / "right_table"
+    rc, out, err = _run(capsys, "table", "--out", str(dst))
+    assert rc == 0, err
+    assert dst.is_file() and not dst.with_suffix(".npz").exists()
+    assert f"wrote {dst}" in out
+    back = rj.load_table(dst)
+    assert np.array_equal(np.asarray(back.mm), np.asarray(small_table.mm))
+
+
+def test_version(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"reach-jax {version('reach_jax')}"
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--energy-weight", "-1", "--objective", "weighted"], "--energy-weight must be a finite number ≥ 0, got -1"),
+        (["--theta0", "0", "120", "0"], "θ2 (rad) = 2.0944 lies outside the robot's bounds [-1.2, 1.2]"),
+        (["--weights", "1", "-0.04", "1"], "weights: must be > 0, got -0.04"),
+    ],
+)
+def test_unchecked_parameters_are_refused(capsys, table_file, extra, needle):
+    rc, out, err = _run(capsys, "solve", "--target", "0.3", "-0.3", "0.5", "--table", str(table_file), *extra)
+    assert rc == 2 and out == "" and needle in err
+    assert "np.float" not in err  # numbers print as numbers, not as NumPy reprs
+
+
+def test_solver_options_refuse_bad_values():
+    for kw, needle in [
+        ({"max_iter": -5}, "SolverOptions.max_iter must be an integer ≥ 1, got -5"),
+        ({"energy_weight": -1.0}, "SolverOptions.energy_weight must be a number ≥ 0"),
+        ({"max_step": 0.0}, "SolverOptions.max_step must be a number > 0"),
+        ({"damping": float("nan")}, "SolverOptions.damping"),
+    ]:
+        with pytest.raises(rj.ReachJaxError, match=needle):
+            rj.SolverOptions(**kw)
+    with pytest.raises(rj.ReachJaxError, match="ArmIKOptions.n_iter must be an integer ≥ 0"):
+        rj.ArmIKOptions(n_iter=-1)
+
+
+def test_payload_note_printed_once(capsys, table_file):
+    rc, _, err = _run(capsys, "solve", "--target", "-0.40", "-0.25", "0.10", "--table", str(table_file),
+                      "--payload", "5")  # fmt: skip
+    assert rc == 0 and err.count("--payload only changes the posture") == 1
+
+
+def test_one_target_is_singular(capsys, tmp_path, table_file):
+    src = tmp_path / "one.csv"
+    src.write_text("-0.40,-0.25,0.10\n")
+    rc, out, _ = _run(capsys, "solve", "--targets", str(src), "--table", str(table_file))
+    assert rc == 0 and "1 target in" in out and "1 targets" not in out
+
+
+def test_motion_plot_is_dense_whatever_samples(capsys, tmp_path, table_file, monkeypatch):
+    """The plotted curve has PLOT_SAMPLES points even for --samples 3 (a coarse polyline hides singular dips)."""
+    from reach_jax import cli
+
+    seen = {}
+    monkeypatch.setattr(cli, "_plot_motion", lambda path, m, printed: seen.update(dense=m, printed=printed))
+    rc, _, err = _run(capsys, "motion", "--target", "-0.40", "-0.25", "0.10", "--table", str(table_file),
+                      "--samples", "3", "--plot", str(tmp_path / "m.png"))  # fmt: skip
+    assert rc == 0, err
+    assert seen["dense"]["mm"].shape == (cli.PLOT_SAMPLES,) and seen["printed"]["mm"].shape == (3,)
+    # The printed samples lie on the dense curve (same motion, same end points).
+    assert np.isclose(seen["dense"]["mm"][0], seen["printed"]["mm"][0], rtol=1e-5)
+    assert np.isclose(seen["dense"]["mm"][-1], seen["printed"]["mm"][-1], rtol=1e-5)
+    # A dense curve never shows less than the sparse one's minimum (it can only find deeper dips).
+    assert seen["dense"]["mm"].min() <= seen["printed"]["mm"].min() + 1e-7
+
+
+def test_motion_of_unreachable_target_exits_1_without_plot(capsys, tmp_path, table_file):
+    png = tmp_path / "m.png"
+    rc, out, err = _run(capsys, "motion", "--target", "5", "5", "5", "--table", str(table_file), "--plot", str(png),
+                        "--json")  # fmt: skip
+    assert rc == 1 and not png.exists()
+    rec = json.loads(out)
+    assert rec["status"] == "UNREACHABLE" and "timeline" not in rec and "no plot" in err
+
+
+def test_every_option_has_help_and_names_are_fixed_choices():
+    """Every option says what it is for; --hand is the same fixed choice in every command that has it."""
+    import argparse
+
+    from reach_jax.cli import _parser
+
+    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    missing = []
+    for cmd, p in sub.choices.items():
+        for a in p._actions:
+            if isinstance(a, argparse._HelpAction) or a.help == argparse.SUPPRESS:
+                continue
+            if not a.help:
+                missing.append(f"{cmd} {'/'.join(a.option_strings) or a.dest}")
+            if "--hand" in a.option_strings:
+                assert tuple(a.choices) == ("right", "left"), cmd
+    assert not missing, f"options without help: {missing}"

@@ -145,8 +145,9 @@ def test_mm_above_table_max_is_mm_too_high(right, small_table):
     T, mm, sol = right
     assert mm[1] > small_table.mm_max
     assert int(sol.status[1]) == rj.Status.MM_TOO_HIGH
-    for field in (sol.theta, sol.q_arm, sol.mm, sol.l0, sol.hand_error, sol.lam):
-        assert np.all(np.isfinite(np.asarray(field[1])))
+    # No answer: the posture fields are NaN, never a posture that looks like one.
+    for field in (sol.theta, sol.q_arm, sol.mm, sol.hand_error, sol.lam):
+        assert np.all(np.isnan(np.asarray(field[1])))
     # The lane that asked for the same target with a feasible mm_des is unaffected.
     assert rj.Status.is_ok(sol.status[0])
 
@@ -158,6 +159,38 @@ def test_repeated_lanes_are_identical(right):
     for field in (sol.theta, sol.q_arm, sol.mm, sol.status, sol.l0):
         a = np.asarray(field)
         np.testing.assert_array_equal(a[n : 2 * n], a[:n])
+
+
+def test_invalid_lanes_are_nan_whatever_the_batch(robot, small_table, right):
+    """A failed lane returns NaN posture fields and the same status alone, in the fixture's batch of 16,
+    and in a batch of 3: what a failed lane returns does not depend on its neighbours or the batch size."""
+    T, mm, sol = right
+    alone = rj.select_postures(T[:3], mm[:3], robot=robot, hand="right", table=small_table)
+    np.testing.assert_array_equal(np.asarray(alone.status), np.asarray(sol.status)[:3])
+    bad = ~rj.Status.is_ok(alone.status)
+    assert bad.any()
+    for name in ("theta", "q_arm", "mm", "hand_error", "lam"):
+        assert np.all(np.isnan(np.asarray(getattr(alone, name))[bad])), name
+        assert np.all(np.isnan(np.asarray(getattr(sol, name))[:3][bad])), name
+    # keep: the solver's last iterate, for diagnosis (the removal sequence poses non-valid keys with it).
+    kept = rj.select_postures(T[:3], mm[:3], robot=robot, hand="right", table=small_table, invalid="keep")
+    assert np.all(np.isfinite(np.asarray(kept.theta)))
+    with pytest.raises(rj.UnknownNameError, match="invalid"):
+        rj.select_postures(T[:3], mm[:3], robot=robot, table=small_table, invalid="zero")
+
+
+def test_solve_pelvis_unreachable_lane_is_nan(robot):
+    sol = rj.solve_pelvis(np.array([[0.3, -0.3, 0.6], [5.0, 5.0, 5.0]]), 0.5, robot=robot)
+    assert list(np.asarray(sol.status))[1] == rj.Status.UNREACHABLE
+    assert np.all(np.isnan(np.asarray(sol.theta)[1])) and np.isnan(float(sol.lam[1]))
+    assert rj.Status.is_ok(sol.status[0]) and np.all(np.isfinite(np.asarray(sol.theta)[0]))
+
+
+def test_theta0_outside_the_bounds_is_refused(robot, small_table):
+    with pytest.raises(rj.InvalidParameterError, match=r"θ2 \(rad\) = 3 lies outside the robot's bounds \[-1.2, 1.2\]"):
+        rj.select_postures(_FIG5, 0.04, robot=robot, table=small_table, theta0=[0.0, 3.0, 0.0])
+    with pytest.raises(rj.InvalidParameterError, match="θ1"):
+        rj.solve_pelvis(_FIG5, 0.5, robot=robot, theta0=np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]))
 
 
 # ----------------------------------------------------------------------------- tables and hands

@@ -46,6 +46,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from reach_jax import _mjx
 from reach_jax.balance.controller import ControllerState, DesignParams, controller_step, design_gains
 from reach_jax.balance.rollout import BalanceController
 from reach_jax.balance.zmp import zmp_from_sensors
@@ -269,7 +270,7 @@ def key_postures(sim: RemovalSim, grip, box_mass=0.0, table=None, progress: bool
     table = table if table is not None else rj.reach_table(robot, sim.hand, progress=progress)
     mm_des = sim.options.mm_des or 0.7 * float(np.max(np.asarray(table.mm)))
     tg = key_targets(sim, grip).reshape(-1, 3).astype(np.float32)
-    sol = rj.select_postures(tg, mm_des, robot, sim.hand, table=table)
+    sol = rj.select_postures(tg, mm_des, robot, sim.hand, table=table, invalid="keep")  # poses non-valid keys too
     load = (np.asarray(LOADED[1:])[None, :] * np.broadcast_to(np.asarray(box_mass, np.float32), (n,))[:, None]).ravel()
     wb = whole_body_posture(robot, sol.theta, sol.q_arm, tg, sim.hand, payload=load.astype(np.float32))
     home = np.broadcast_to(sim.rig.qpos_home, (n, 1, sim.rig.qpos_home.size))
@@ -303,7 +304,7 @@ def static_torques(sim: RemovalSim, mx, qpos, load):
     pose without sagging when its set point is q + τ / k_p (the feedforward
     of the key postures).
     """
-    from mujoco import mjx
+    mjx = _mjx.mjx()
 
     rg = sim.rig
     dtype = qpos.dtype
@@ -409,7 +410,7 @@ def cast_model(mx, dtype):
 
 def _simulator(sim: RemovalSim, mx, keys_qpos, keys_ff, box_xy, box_mass):
     """The initial carry and a ``step(carry, k, ctrl)`` of one lane (see :func:`rollout_one`)."""
-    from mujoco import mjx
+    mjx = _mjx.mjx()
 
     rg, o = sim.rig, sim.options
     dtype = keys_qpos.dtype
@@ -515,7 +516,7 @@ def _batched(sim: RemovalSim):
 
 @functools.cache
 def mjx_model(sim: RemovalSim):
-    from mujoco import mjx
+    mjx = _mjx.mjx()
 
     return mjx.put_model(sim.m)
 
@@ -529,7 +530,8 @@ class RemovalResult:
         box_final: (N, 3) box position at the end (m, posture frame).
         lifted: highest box rise (m). peak_zmp_margin: smallest ZMP margin inside
             the support polygon over the sequence (m, > 0: the ZMP never left it).
-        max_foot_lift, max_slip: (m). fell: the pelvis dropped below half its height.
+        max_foot_lift, max_slip: (m). fell: the pelvis dropped below half its height (or diverged).
+        diverged: a non-finite value in the lane's trace (the simulation blew up).
         keys: the key postures. trace: the :class:`RemovalTrace` (lanes first).
         sim: the scene it ran in.
     """
@@ -541,6 +543,7 @@ class RemovalResult:
     max_foot_lift: np.ndarray
     max_slip: np.ndarray
     fell: np.ndarray
+    diverged: np.ndarray
     keys: KeyPostures
     trace: RemovalTrace
     sim: RemovalSim
@@ -598,21 +601,24 @@ def remove_obstacles(
 
 
 def summarize(sim: RemovalSim, at: np.ndarray, tr: RemovalTrace, keys: KeyPostures) -> RemovalResult:
-    """Per-lane outcome from the traces (numpy)."""
+    """Per-lane outcome from the traces (numpy). A NaN fails every check: a diverged lane fell and did not
+    succeed, and its figures are NaN."""
     o = sim.options
+    bad = diverged_lanes(tr)
     origin = np.array([sim.rig.origin[0], sim.rig.origin[1], 0.0])
     box_final = tr.box[:, -1] - origin
     half = sim.scene.box_half
     path_half = float(np.max(np.abs(sim.rig.support[:, 1] - sim.rig.origin[1])))
     outside = np.abs(box_final[:, 1]) - half[1] >= path_half
     lifted = np.max(tr.box[:, :, 2], axis=1) - half[2]
-    fell = np.min(tr.pelvis_z, axis=1) < 0.5 * float(sim.rig.qpos_home[sim.rig.root_qadr + 2])
+    fell = ~(np.min(tr.pelvis_z, axis=1) >= 0.5 * float(sim.rig.qpos_home[sim.rig.root_qadr + 2])) | bad
     stand = tr.fz > 0.5 * 9.81 * float(sim.rig.robot.m_total)
-    margin = np.where(stand, tr.margin, np.inf).min(axis=1)
+    margin = np.where(bad, np.nan, np.where(stand, tr.margin, np.inf).min(axis=1))
     foot = np.max(tr.foot_lift, axis=1)
     slip = np.max(tr.slip, axis=1)
     moved = np.linalg.norm(box_final[:, :2] - at, axis=1) > 0.5 * o.aside
-    success = outside & moved & ~fell & (foot <= o.foot_tol) & (slip <= o.foot_tol) & (lifted >= 0.5 * o.lift)
+    feet_ok = (foot <= o.foot_tol) & (slip <= o.foot_tol)
+    success = outside & moved & ~fell & feet_ok & (lifted >= 0.5 * o.lift) & ~bad
     return RemovalResult(
         success=success,
         box_final=box_final,
@@ -621,10 +627,21 @@ def summarize(sim: RemovalSim, at: np.ndarray, tr: RemovalTrace, keys: KeyPostur
         max_foot_lift=foot,
         max_slip=slip,
         fell=fell,
+        diverged=bad,
         keys=keys,
         trace=tr,
         sim=sim,
     )
+
+
+def diverged_lanes(tr: RemovalTrace) -> np.ndarray:
+    """(N,) True where any float of a lane's trace (lanes on axis 0) is non-finite: the simulation blew up."""
+    out = np.zeros(np.shape(tr.t)[0], bool)
+    for x in jax.tree.leaves(tr):
+        x = np.asarray(x)
+        if np.issubdtype(x.dtype, np.inexact):
+            out |= ~np.all(np.isfinite(x.reshape(x.shape[0], -1)), axis=1)
+    return out
 
 
 def plot_trace(res: RemovalResult, path, lane: int = 0):
