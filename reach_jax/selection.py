@@ -388,7 +388,9 @@ INVALID = ("nan", "keep")
 
 
 def _common(targets, theta0, weights, robot, *extra):
-    robot = (robot if robot is not None else drc_hubo()).validate()
+    robot = robot if robot is not None else drc_hubo()
+    if not V.traced(robot):
+        robot.validate()
     t = V.points(targets)
     n = t.shape[0]
     th0 = V.per_lane(theta0, n, "theta0", 3, default=np.zeros(3))
@@ -425,9 +427,12 @@ def solve_pelvis(
         devices: split the batch over several devices (``"all"``, a count,
             devices or a mesh; :mod:`reach_jax.sharding`); default the default device.
 
-    Eager and not traceable (the fallback start re-runs failed lanes on the
-    host). For derivatives of the posture, use :func:`solve_pelvis_one` under
-    ``jax.vmap`` with ``jax.grad`` / ``jax.jacfwd``.
+    Composable: it can be called inside ``jax.jit``, ``jax.vmap`` and
+    ``jax.grad`` / ``jax.jacfwd`` (derivatives by the implicit function theorem,
+    zero for lanes without a valid answer). Called eagerly on the CPU, the
+    fallback start re-runs only the failed lanes (compacted on the host, same
+    answers); traced, both starts run in every lane, and value checks give way
+    to per-lane statuses.
 
     Returns:
         :class:`PostureSolution` with leading axis N (q_arm, mm, hand_error None).
@@ -440,7 +445,7 @@ def solve_pelvis(
     args = [to(t), to(l0a), to(th0), to(w), to(_payload(payload, n))]
     options = options or SolverOptions()
     sharding.resolve_devices(devices)  # bad names raise before any work
-    if options.starts == 1 or not host_fallback():
+    if options.starts == 1 or not host_fallback() or V.traced(args, robot):  # traced: both starts in-lane
         return sharding.call(_solve_pelvis_batch, args, (robot, hand, options), devices)
     sol = sharding.call(_solve_pelvis_batch, args, (robot, hand, dataclasses.replace(options, starts=1)), devices)
     return _fallback_start(sol, args, robot, hand, options)  # failed lanes were NaN already; re-solved ones merge in
@@ -537,7 +542,8 @@ def select_postures(
     sharding.resolve_devices(devices)
     base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
     robot, t, n, th0, w, dtype = _common(targets, theta0, weights, base, mm_des)
-    table = (table if table is not None else reach_table(base, hand)).check(base, hand).astype(dtype)
+    table = table if table is not None else reach_table(base, hand)
+    table = (table if V.traced(base) else table.check(base, hand)).astype(dtype)
     mm = V.per_lane(mm_des, n, "mm_des")
     V.positive(mm, "mm_des")
     rpy = _orientation(orientation, n, table)
@@ -582,7 +588,7 @@ def select_postures_two_hands(
         raise ShapeError(f"targets_left: shape {tl.shape} differs from targets_right {tr.shape}")
     if tables is None:
         tables = (reach_table(base, "right"), reach_table(base, "left"))
-    tables = tuple(tb.check(base, h).astype(dtype) for tb, h in zip(tables, HANDS))
+    tables = tuple((tb if V.traced(base) else tb.check(base, h)).astype(dtype) for tb, h in zip(tables, HANDS))
     mm = V.per_lane(mm_des, n, "mm_des", 2)
     V.positive(mm, "mm_des")
     rpy = np.stack([_orientation(None if orientations is None else np.asarray(orientations)[..., j, :], n, tables[j])
@@ -603,6 +609,8 @@ def _payload(payload, n: int) -> np.ndarray:
 
 def _orientation(orientation, n: int, table: ReachTable) -> np.ndarray:
     rpy = V.per_lane(orientation, n, "orientation", 3, default=np.zeros(3))
+    if V.traced(rpy, table):
+        return rpy
     lim = float(np.max(np.abs(np.asarray(table.angles)))) + 1e-6
     finite = np.isfinite(rpy)
     if np.any(np.abs(rpy[finite]) > lim):

@@ -72,6 +72,15 @@ def per_lane(x, n: int, name: str, width: int | None = None, default=None) -> np
         raise ShapeError(f"{name}: expected shape {shapes} with N = {n}, got {a.shape}") from None
 
 
+def traced(*xs) -> bool:
+    """Whether any leaf of ``xs`` is a tracer: the call runs inside a user's ``jit``/``vmap``/``grad``.
+
+    Value checks need concrete numbers, so under tracing only shapes and dtypes are checked; a bad
+    value then shows as the lane's status (NaN input → ``NONFINITE_INPUT``), never as an exception.
+    """
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(xs))
+
+
 def positive(a, name: str) -> None:
     """Raise InvalidParameterError if a finite entry of ``a`` is ≤ 0 (non-finite entries become a status)."""
     _refuse(a, name, lambda x: x <= 0, "> 0")
@@ -84,6 +93,8 @@ def nonnegative(a, name: str) -> None:
 
 def _refuse(a, name: str, bad_if, want: str) -> None:
     """Raise if ``bad_if`` holds for a finite entry of ``a``; a ``jax.Array`` is checked on its device."""
+    if traced(a):
+        return
     xp = _xp(a)
     a = a if xp is jnp else np.asarray(a)
     bad = xp.isfinite(a) & bad_if(a)
@@ -119,6 +130,8 @@ def in_range(owner: str, name: str, value, low=None, high=None, *, low_open=Fals
 
 def within_bounds(a, low, high, name: str, labels, slack: float = 1e-6) -> None:
     """Raise InvalidParameterError if a finite (..., k) entry of ``a`` lies outside [low, high] (k,) by > ``slack``."""
+    if traced(a, low, high):
+        return
     xp = _xp(a)
     a = a if xp is jnp else np.asarray(a)
     low, high = np.asarray(low, np.float64), np.asarray(high, np.float64)
