@@ -244,7 +244,7 @@ def reach_table(
     table = build_table(robot, hand, distances, angles, progress=progress, devices=devices)
     if cache:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp")  # per process: two builders never share a file
         save_table(table, tmp)
         os.replace(tmp, path)
     return table

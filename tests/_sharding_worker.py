@@ -68,7 +68,7 @@ def main(which: str) -> dict:
     rng = np.random.default_rng(0)
     robot = rj.drc_hubo()
     if which in ("posture", "all"):
-        for n in (1, 13, 37):
+        for n in (1, 13):  # one lane; an odd batch padded for 8 devices and for 3
             t, l0 = targets(n, rng)
             ref = rj.solve_pelvis(t, l0, robot=robot)
             got = {d: rj.solve_pelvis(t, l0, robot=robot, devices=d) for d in ("all", 3)}
@@ -86,7 +86,7 @@ def main(which: str) -> dict:
         sharded = build_table(robot, "right", devices="all", **kw)
         mm_a, mm_b = np.asarray(table.mm), np.asarray(sharded.mm)
         out["build_table"] = bool(np.array_equal(mm_a > 0, mm_b > 0) and np.allclose(mm_a, mm_b, rtol=1e-5, atol=1e-7))
-        for n in (5, 19):
+        for n in (19,):  # padded to 24 on 8 devices (one compile per shape: select_postures is the dear one)
             t, _ = targets(n, rng)
             ref = rj.select_postures(t, 0.04, robot, table=table)
             got = rj.select_postures(t, 0.04, robot, table=table, devices="all")
@@ -104,7 +104,7 @@ def main(which: str) -> dict:
 
         sim = model.make_sim()
         ctrl = tune.baseline_controllers(sim, names=("paper",))["paper"]
-        for n in (3, 11):
+        for n in (11,):  # padded to 16 on 8 devices
             scs = scenario.random_scenarios(jax.random.PRNGKey(n), n, 0.2)
             ref = rollout.rollout(sim, ctrl, scs, duration=0.2, chunk=None)
             got = rollout.rollout(sim, ctrl, scs, duration=0.2, chunk=None, devices="all")

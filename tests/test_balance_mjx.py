@@ -152,10 +152,14 @@ def train():
 
 
 def test_tuning_gradient_matches_finite_differences(sim, train):
-    """Forward-mode gradient through mjx.step with contact against central differences (float64)."""
+    """Forward-mode gradient through mjx.step with contact against central differences (float64).
+
+    Two of the four training scenarios: the 12-direction jacfwd in float64 is this suite's dearest
+    compile and run, and two scenarios (a push and a lift among them) exercise the same contact path."""
     theta = T.design_to_params(T.paper_design(sim))
     u_max = jnp.full((2,), 0.1)
     n = rollout.n_ticks_for(sim, TRAIN_HORIZON)
+    train = jax.tree.map(lambda x: x[:2], train)
     args = (sim, sim.mjx_model, train, n, rollout.DECIMATION, u_max, T.LossWeights())
     v, g = T._value_and_grad(theta, *args)
     f = jax.jit(T.batch_loss, static_argnums=(1, 4, 5, 7))

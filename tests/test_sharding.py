@@ -82,7 +82,6 @@ def test_sharded_postures_and_table_equal_one_device_bit_for_bit():
     out = _worker("posture")
     assert out.pop("devices") == 8
     assert out.pop("solve_pelvis_13_shape") == [13, 3] and out.pop("solve_pelvis_1_shape") == [1, 3]
-    out.pop("solve_pelvis_37_shape")
     out.pop("batch_size_moves_bits")  # a fact of XLA:CPU recorded for the note, not a property of reach_jax
     out.pop("max_float_difference")
     assert out and all(out.values()), out
