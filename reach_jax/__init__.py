@@ -35,7 +35,7 @@ from reach_jax.selection import (
 )
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
-from reach_jax.table import ReachTable, build_table, load_table, lookup_l0, reach_table, save_table
+from reach_jax.table import ReachTable, build_table, load_table, lookup_band, lookup_l0, reach_table, save_table
 
 __version__ = "0.1.0"
 
@@ -70,6 +70,7 @@ __all__ = [
     "implicit",
     "kkt_residual",
     "load_table",
+    "lookup_band",
     "lookup_l0",
     "manipulability",
     "manipulability_from_jacobian",

@@ -105,6 +105,9 @@ def _posture_args(s: argparse.ArgumentParser) -> None:
                    help="initial posture: height offset (m), pitch, yaw (degrees)")  # fmt: skip
     s.add_argument("--weights", nargs=3, type=float, default=(1.0, 1.0, 1.0), metavar=("W1", "W2", "W3"),
                    help="W_S of eq. 2.17")  # fmt: skip
+    s.add_argument("--reach", choices=("band", "paper"), default="band",
+                   help="shoulder distance: anywhere in the table's band of distances with enough manipulability "
+                        "(default; standing still where standing reaches), or the paper's far end")  # fmt: skip
     s.add_argument("--table", type=pathlib.Path, help="reach table .npz (default: cached, built on first use)")
     s.add_argument("--json", action="store_true", help="print JSON")
     s.add_argument("--float64", action="store_true", help="solve in float64")
@@ -226,6 +229,7 @@ def _select(args, targets, options):
         weights=np.array(args.weights),
         options=options,
         payload=args.payload,
+        reach=args.reach,
     )
     n = targets.shape[0]
     parts = []

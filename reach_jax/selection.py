@@ -28,7 +28,7 @@ from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
 from reach_jax.sharding import Devices
 from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis, needs_fallback
 from reach_jax.status import Status
-from reach_jax.table import ReachTable, lookup_l0, nearest_q, reach_table
+from reach_jax.table import ReachTable, lookup_band, lookup_l0, nearest_q, reach_table
 
 
 @jax.tree_util.register_dataclass
@@ -223,8 +223,9 @@ def select_posture(
     mm_rtol: float = 0.02,
     passes: int = 2,
     payload: jax.Array | float = 0.0,
+    reach: str = "band",
 ) -> PostureSolution:
-    """Full posture for one target: l0 = g⁻¹(mm_des, orientation) (eq. 2.3), pelvis, arm, check.
+    """Full posture for one target: the shoulder distance from eq. 2.3's table, pelvis, arm, check.
 
     Args:
         target: (3,) reaching point (m). mm_des: desired manipulability (eq. 2.1).
@@ -236,6 +237,14 @@ def select_posture(
             manipulability for a hand straight below the shoulder; in other
             directions the arm can fall short, and each further pass asks the
             table for mm_des·(mm_des / mm_achieved) (so a shorter l0).
+        reach: how the table's answer constrains the shoulder distance ‖T − P(Θ)‖:
+            "band" (default): within the band of distances whose best manipulability
+            is ≥ mm_des (:func:`~reach_jax.table.lookup_band`). For the displacement
+            objective the optimum over the band is the equality solve at the band end
+            nearest to the standing distance ‖T − P(Θ0)‖, and Θ0 itself when that lies
+            in the band (docs/derivations.md#the-distance-band); other objectives use
+            the same distance. "paper": equal to the band's far end, l0 = g⁻¹(mm_des)
+            (eq. 2.3, the paper).
     """
     finite = _all_finite(target, mm_des, orientation)
     mm_safe = jnp.where(finite, mm_des, 0.0)
@@ -243,7 +252,7 @@ def select_posture(
     tgt = jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype))
 
     def one_pass(ask):
-        l0, mm_ok = lookup_l0(table, ask, rpy)
+        l0, mm_ok = _shoulder_distance(table, ask, rpy, tgt, theta0, robot, hand, reach)
         red = solve_pelvis_one(jnp.where(finite, target, jnp.nan), l0, theta0, weights, robot, hand, options, payload)
         theta_safe = jnp.where(jnp.isfinite(red.theta), red.theta, 0.0)
         q, reached, mm, perr = _arm(tgt, theta_safe, rpy, l0, table, robot, hand, ik_options)
@@ -272,6 +281,18 @@ def select_posture(
         mm=jnp.where(bad, nan, mm),
         hand_error=jnp.where(bad, nan, perr),
     )
+
+
+REACH = ("band", "paper")
+
+
+def _shoulder_distance(table, mm_des, rpy, target, theta0, robot, hand, reach: str):
+    """(l0, ok): the distance the pelvis solve puts the shoulder at (``select_posture``'s ``reach``)."""
+    if reach == "paper":
+        return lookup_l0(table, mm_des, rpy)
+    l_lo, l_hi, ok = lookup_band(table, mm_des, rpy)
+    standing = jnp.linalg.norm(target - shoulder_position(jnp.where(jnp.isfinite(theta0), theta0, 0.0), robot, hand))
+    return jnp.clip(standing, l_lo, l_hi), ok
 
 
 @full_precision
@@ -363,13 +384,13 @@ def _solve_pelvis_batch(targets, l0, theta0, weights, payload, robot, hand, opti
     return _finish(jax.vmap(one)(targets, l0, theta0, weights, payload), invalid)
 
 
-@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "invalid"))
+@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "invalid", "reach"))
 def _select_batch(
     targets, mm_des, orientation, theta0, weights, payload, robot, table, hand, options, ik_options, mm_rtol,
-    invalid="nan",
+    invalid="nan", reach="band",
 ):  # fmt: skip
     def one(t, m, o, t0, w, p):
-        return select_posture(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, payload=p)
+        return select_posture(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, payload=p, reach=reach)
 
     return _finish(jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload), invalid)
 
@@ -518,6 +539,7 @@ def select_postures(
     payload=None,
     devices: Devices = None,
     invalid: str = "nan",
+    reach: str = "band",
 ) -> PostureSolution:
     """Batched full posture selection (paper Fig. 4 plus arm IK), jitted.
 
@@ -535,10 +557,14 @@ def select_postures(
         devices: split the batch over several devices (:mod:`reach_jax.sharding`).
         invalid: "nan" (default): lanes whose status is not a valid answer get NaN posture fields;
             "keep": they keep the solver's last iterate (for diagnosis, never an answer).
+        reach: "band" (default) or "paper": how the table constrains the shoulder distance
+            (:func:`select_posture`).
     """
     check_hand(hand)
     if invalid not in INVALID:
         raise UnknownNameError(f"invalid: {invalid!r} is not one of {INVALID}")
+    if reach not in REACH:
+        raise UnknownNameError(f"reach: {reach!r} is not one of {REACH}")
     sharding.resolve_devices(devices)
     base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
     robot, t, n, th0, w, dtype = _common(targets, theta0, weights, base, mm_des)
@@ -551,7 +577,7 @@ def select_postures(
     return sharding.call(
         _select_batch,
         [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))],
-        (robot, table, hand, options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol), invalid),
+        (robot, table, hand, options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol), invalid, reach),
         devices,
     )
 

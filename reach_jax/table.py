@@ -300,6 +300,34 @@ def lookup_l0(table: ReachTable, mm_des: jax.Array, rpy: jax.Array):
     return d[k] + t * (d[k1] - d[k]), ok
 
 
+def lookup_band(table: ReachTable, mm_des: jax.Array, rpy: jax.Array):
+    """The distance band of eq. 2.3: every shoulder-to-hand distance whose best manipulability ≥ ``mm_des``.
+
+    The band is the run of grid distances above ``mm_des`` that ends at :func:`lookup_l0`'s distance
+    (the paper's l0, its far end), with both ends interpolated where the curve crosses ``mm_des``. Its
+    near end stops at the table's shortest distance: nothing is known below it.
+
+    Returns:
+        ``(l_lo, l_hi, ok)`` in metres; ``ok`` as for :func:`lookup_l0` (False: ``MM_TOO_HIGH``, and
+        both ends are the distance of the curve's maximum).
+    """
+    l_hi, ok = lookup_l0(table, mm_des, rpy)
+    curve = mm_curve(table, rpy)
+    d = table.distances
+    idx = jnp.arange(d.shape[0])
+    k_hi = jnp.where(ok, d.shape[0] - 1 - jnp.argmax((curve >= mm_des)[::-1]), jnp.argmax(curve))
+    gap = (curve < mm_des) & (idx < k_hi)  # cells below mm_des on the near side of the far end
+    k_lo = jnp.where(jnp.any(gap), jnp.max(jnp.where(gap, idx, -1)) + 1, 0)
+    # Interpolate the crossing between k_lo − 1 (below mm_des) and k_lo (above) when k_lo > 0.
+    km = jnp.maximum(k_lo - 1, 0)
+    m0, m1 = curve[km], curve[k_lo]
+    safe = (k_lo > 0) & (m1 > m0)
+    t = jnp.where(safe, (mm_des - m0) / jnp.where(safe, m1 - m0, 1.0), 1.0)
+    l_lo = d[km] + jnp.clip(t, 0.0, 1.0) * (d[k_lo] - d[km])
+    l_lo = jnp.where(ok, jnp.minimum(l_lo, l_hi), l_hi)
+    return l_lo, l_hi, ok
+
+
 def nearest_q(table: ReachTable, rpy: jax.Array, l0: jax.Array) -> jax.Array:
     """(7,) the table's best joint angles at the grid cell nearest to (rpy, l0)."""
     ids = [jnp.argmin(jnp.abs(table.angles - rpy[k])) for k in range(3)]

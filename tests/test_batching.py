@@ -71,8 +71,8 @@ def test_vmap_equals_loop(robot):
                 np.testing.assert_array_equal(got, value, err_msg=f"lane {i} {name}")
             elif ok:
                 np.testing.assert_allclose(got, value, rtol=_LOOP_TOL, atol=_LOOP_TOL, err_msg=f"lane {i} {name}")
-            elif name == "theta":
-                np.testing.assert_allclose(got, value, rtol=0, atol=1e-6, err_msg=f"lane {i} {name}")
+            elif name in ("theta", "lam"):  # no answer: the batched entry point returns NaN, not the last iterate
+                assert np.all(np.isnan(got)), f"lane {i} {name}"
         statuses.append(int(one.status))
     assert statuses[5] == rj.Status.UNREACHABLE
     assert sum(rj.Status.is_ok(statuses)) >= 10
@@ -153,10 +153,12 @@ def test_poisoned_lanes_get_their_status(poisoned):
     nonfinite = np.concatenate([v for k, v in lanes.items() if k != "far"])
     np.testing.assert_array_equal(status[nonfinite], rj.Status.NONFINITE_INPUT)
     np.testing.assert_array_equal(status[lanes["far"]], rj.Status.UNREACHABLE)
-    # A non-finite lane's outputs are NaN (Status docs); a far lane's are finite and within bounds.
+    # A non-finite lane's outputs are NaN (Status docs); a far lane has no posture either (NaN), but its
+    # diagnostics (l0, kkt) stay.
     for name in ("theta", "lam", "l0", "kkt"):
         assert np.all(np.isnan(np.asarray(getattr(bad, name))[nonfinite])), name
-    assert np.all(np.isfinite(np.asarray(bad.theta)[lanes["far"]]))
+    assert np.all(np.isnan(np.asarray(bad.theta)[lanes["far"]]))
+    assert np.all(np.isfinite(np.asarray(bad.l0)[lanes["far"]]))
 
 
 def test_poisoned_lanes_do_not_spoil_others(poisoned):
@@ -164,11 +166,12 @@ def test_poisoned_lanes_do_not_spoil_others(poisoned):
     clean, bad, lanes = poisoned
     others = np.setdiff1d(np.arange(_N_POISON), np.concatenate(list(lanes.values())))
     assert others.size == _N_POISON - 64
+    ok = rj.Status.is_ok(clean.status)[others]
     for name, value in _fields(clean).items():
         got = np.asarray(getattr(bad, name))[others]
         np.testing.assert_array_equal(got, value[others], err_msg=name)
-        assert not np.any(np.isnan(got)), name
-    assert rj.Status.is_ok(clean.status).mean() > 0.9  # the clean batch is mostly valid answers
+        assert not np.any(np.isnan(got[ok])), name  # NaN only where the clean batch had no answer either
+    assert ok.mean() > 0.9  # the clean batch is mostly valid answers
 
 
 def _select_inputs(robot, seed):
@@ -202,12 +205,13 @@ def test_poisoned_select_batch(robot, small_table):
     assert status[11] == rj.Status.MM_TOO_HIGH and status[13] == rj.Status.UNREACHABLE
     for name in ("theta", "q_arm", "mm", "hand_error"):
         assert np.all(np.isnan(np.asarray(getattr(bad, name))[nonfinite])), name
-        assert np.all(np.isfinite(np.asarray(getattr(bad, name))[[11, 13]])), name
+        assert np.all(np.isnan(np.asarray(getattr(bad, name))[[11, 13]])), name  # no answer, no posture
     others = np.setdiff1d(np.arange(_N_SELECT), nonfinite + [11, 13])
+    ok = rj.Status.is_ok(clean.status)[others]
     for name, value in _fields(clean).items():
         got = np.asarray(getattr(bad, name))[others]
         np.testing.assert_array_equal(got, value[others], err_msg=name)
-        assert not np.any(np.isnan(got)), name
+        assert not np.any(np.isnan(got[ok])), name
     assert rj.Status.is_ok(clean.status).mean() >= 0.75
 
 

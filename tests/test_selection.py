@@ -118,27 +118,32 @@ def test_ordinary_targets_reach(robot, right):
         _check_reached(sol, i, T[i], mm[i], robot, "right")
 
 
-def test_l0_is_the_table_inverse(right, small_table):
-    """Eq. 2.3: l0 is the largest distance whose best manipulability (orientation 0) is ≥ the request.
+def test_l0_is_in_the_table_band(robot, right, small_table):
+    """Eq. 2.3 with the distance band (the default): l0 is the standing distance ‖T − P(Θ0)‖ clipped to the
+    run of distances whose best manipulability (orientation 0, read off the table here) is ≥ the request.
 
-    The second pass of select_posture may ask for more than mm_des where the arm fell short, so
-    l0 is checked against mm_des as an upper bound, and exactly where the first pass sufficed.
+    The second pass of select_posture may ask for more than mm_des where the arm fell short, so the
+    band is checked against mm_des as the widest it can be, and the curve at l0 against mm_des.
     """
     T, mm, sol = right
     zero = int(np.argmin(np.abs(np.asarray(small_table.angles))))
     assert abs(float(small_table.angles[zero])) < 1e-12
     d = np.asarray(small_table.distances)
     curve = np.asarray(small_table.mm[zero, zero, zero])
+    standing = np.linalg.norm(T - np.asarray(rj.shoulder_position(jnp.zeros(3), robot, "right")), axis=1)
     for i in _OK_LANES:
         l0 = float(sol.l0[i])
         assert np.interp(l0, d, curve) >= mm[i] - 1e-9
-        # Every grid distance beyond the next grid point falls short of mm_des.
-        beyond = d > l0 + (d[1] - d[0])
-        assert np.all(curve[beyond] < np.interp(l0, d, curve) + 1e-9)
-    # Fig. 5 at mm_des = 0.04: l0 is where the interpolated falling curve crosses 0.04 (or beyond).
-    k = np.flatnonzero(curve >= 0.04).max()
-    crossing = d[k] + (curve[k] - 0.04) / (curve[k] - curve[k + 1]) * (d[k + 1] - d[k])
-    assert float(sol.l0[0]) <= crossing + 1e-9
+        above = np.flatnonzero(curve >= mm[i])
+        k = above.max()
+        far = d[k] + (curve[k] - mm[i]) / (curve[k] - curve[k + 1]) * (d[k + 1] - d[k])
+        j = k
+        while j > 0 and curve[j - 1] >= mm[i]:
+            j -= 1
+        near = d[j - 1] + (mm[i] - curve[j - 1]) / (curve[j] - curve[j - 1]) * (d[j] - d[j - 1]) if j else d[0]
+        assert near - 1e-9 <= l0 <= far + 1e-9, (i, near, l0, far)
+        if near <= standing[i] <= far and rj.Status(int(sol.status[i])) == rj.Status.CONVERGED:
+            assert l0 == pytest.approx(standing[i], abs=1e-6)  # standing reaches: the shoulder stays where it is
 
 
 def test_mm_above_table_max_is_mm_too_high(right, small_table):
@@ -190,7 +195,7 @@ def test_theta0_outside_the_bounds_is_refused(robot, small_table):
     with pytest.raises(rj.InvalidParameterError, match=r"θ2 \(rad\) = 3 lies outside the robot's bounds \[-1.2, 1.2\]"):
         rj.select_postures(_FIG5, 0.04, robot=robot, table=small_table, theta0=[0.0, 3.0, 0.0])
     with pytest.raises(rj.InvalidParameterError, match="θ1"):
-        rj.solve_pelvis(_FIG5, 0.5, robot=robot, theta0=np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]))
+        rj.solve_pelvis(np.stack([_FIG5, _FIG5]), 0.5, robot=robot, theta0=np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]))
 
 
 # ----------------------------------------------------------------------------- tables and hands

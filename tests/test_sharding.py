@@ -55,7 +55,7 @@ def test_bench_devices_on_one_device_and_bad_counts(capsys):
 
     assert cli.main(["bench", "posture", "--devices", "1", "--batch", "16", "--repeat", "1", "--output", "json"]) == 0
     text = capsys.readouterr().out
-    out = json.loads(text[text.index("{") :])  # after any line a library printed on import
+    out = json.loads(text)  # stdout of --output json is the JSON alone
     (row,) = out["results"]["posture-devices"]["rows"]
     assert row["devices"] == 1 and row["per_s"] > 0 and row["efficiency"] == pytest.approx(1.0)
     assert not out["problems"]

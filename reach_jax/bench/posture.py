@@ -269,7 +269,12 @@ def _floor_of(name: str, fn, args, measured_s: float, n: int, dt, quick: bool, l
 
 def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, table=None, floor: bool = True,
                quick_floor: bool = False, log=print) -> dict:  # fmt: skip
-    """``select_postures`` (table lookup + pelvis + 7-DOF arm IK + manipulability) per batch size."""
+    """``select_postures`` (table lookup + pelvis + 7-DOF arm IK + manipulability) per batch size.
+
+    Both ways of using the table's distance side by side: the band (the default) and the paper's
+    equality (``reach="paper"``), each with its valid share and the median pelvis displacement
+    Σ θ_i² of its valid lanes (unit weights, Θ0 = 0).
+    """
     from reach_jax.arm import ArmIKOptions
     from reach_jax.table import reach_table
 
@@ -279,20 +284,25 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
     tab = (table if table is not None else reach_table(robot, "right")).astype(dt)
     T_all, _ = reachable_targets(robot, max(batches), seed=1)
     rows, last = [], None
-    static = dict(hand="right", options=SolverOptions(), ik_options=ArmIKOptions(), mm_rtol=0.02)
-    for n in batches:
-        fargs = (jnp.asarray(T_all[:n], dt), jnp.full((n,), 0.04, dt), jnp.zeros((n, 3), dt),
-                 jnp.zeros((n, 3), dt), jnp.ones((n, 3), dt), jnp.zeros(n, dt), r, tab)  # fmt: skip
-        c, ts, out = time_compiled(_select_batch, fargs, repeat, **static)
-        ok = np.asarray(Status.is_ok(out.status))
-        err = np.asarray(out.hand_error)[ok]
-        note = f"ok {ok.mean():.1%}, max hand error {err.max() * 1e3:.2g} mm" if ok.any() else "ok 0%"
-        rows.append(row_from_times("select_postures (full)", n, c, ts, note=note, group="full"))
-        log(fmt_row(rows[-1]))
-        last = (fargs, rows[-1], n)
+    for reach in ("band", "paper"):
+        static = dict(hand="right", options=SolverOptions(), ik_options=ArmIKOptions(), mm_rtol=0.02, reach=reach)
+        for n in batches:
+            fargs = (jnp.asarray(T_all[:n], dt), jnp.full((n,), 0.04, dt), jnp.zeros((n, 3), dt),
+                     jnp.zeros((n, 3), dt), jnp.ones((n, 3), dt), jnp.zeros(n, dt), r, tab)  # fmt: skip
+            c, ts, out = time_compiled(_select_batch, fargs, repeat, **static)
+            ok = np.asarray(Status.is_ok(out.status))
+            err = np.asarray(out.hand_error)[ok]
+            disp = np.sum(np.asarray(out.theta)[ok] ** 2, axis=-1)
+            note = (f"ok {ok.mean():.1%}, max hand error {err.max() * 1e3:.2g} mm, median displacement "
+                    f"{np.median(disp):.3g}" if ok.any() else "ok 0%")  # fmt: skip
+            name = "select_postures (full)" if reach == "band" else "select_postures (full, reach=paper)"
+            rows.append(row_from_times(name, n, c, ts, note=note, group="full"))
+            log(fmt_row(rows[-1]))
+            if reach == "band":
+                last = (fargs, rows[-1], n, static)
     fl = None
     if floor:
-        fargs, row, n = last
+        fargs, row, n, static = last
         fn = lambda *a: _select_batch(*a, **static)  # noqa: E731
         fl = _floor_of("select_postures", fn, fargs, row.median_s, n, dt, quick_floor, log)
     return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(x) for x in rows], "floor": fl}

@@ -270,7 +270,8 @@ def key_postures(sim: RemovalSim, grip, box_mass=0.0, table=None, progress: bool
     table = table if table is not None else rj.reach_table(robot, sim.hand, progress=progress)
     mm_des = sim.options.mm_des or 0.7 * float(np.max(np.asarray(table.mm)))
     tg = key_targets(sim, grip).reshape(-1, 3).astype(np.float32)
-    sol = rj.select_postures(tg, mm_des, robot, sim.hand, table=table, invalid="keep")  # poses non-valid keys too
+    # the paper's distance and non-valid keys posed too: the removal sequence as tuned (issue 20 revisits both)
+    sol = rj.select_postures(tg, mm_des, robot, sim.hand, table=table, invalid="keep", reach="paper")
     load = (np.asarray(LOADED[1:])[None, :] * np.broadcast_to(np.asarray(box_mass, np.float32), (n,))[:, None]).ravel()
     wb = whole_body_posture(robot, sol.theta, sol.q_arm, tg, sim.hand, payload=load.astype(np.float32))
     home = np.broadcast_to(sim.rig.qpos_home, (n, 1, sim.rig.qpos_home.size))
