@@ -417,7 +417,8 @@ def _common(targets, theta0, weights, robot, *extra):
     th0 = V.per_lane(theta0, n, "theta0", 3, default=np.zeros(3))
     w = V.per_lane(weights, n, "weights", 3, default=np.ones(3))
     V.positive(w, "weights")
-    V.within_bounds(th0, robot.theta_min, robot.theta_max, "theta0", ("θ1 (m)", "θ2 (rad)", "θ3 (rad)"))
+    if theta0 is not None:  # the default, the model's reference posture, may lie outside a Menagerie robot's bounds
+        V.within_bounds(th0, robot.theta_min, robot.theta_max, "theta0", ("θ1 (m)", "θ2 (rad)", "θ3 (rad)"))
     dtype = V.float_dtype(targets, theta0, weights, *extra)
     return robot.astype(dtype), t, n, th0, w, dtype
 
@@ -438,7 +439,9 @@ def solve_pelvis(
     Args:
         targets: (N, 3) or (3,) reaching points (m).
         l0: scalar or (N,) shoulder-to-target distances (m), > 0.
-        theta0: (3,) or (N, 3) initial postures; default zeros (standing).
+        theta0: (3,) or (N, 3) initial postures, within the pelvis bounds; default zeros, the
+            model's reference posture (standing; a Menagerie robot's straight-legged reference
+            can lie above its θ1 bound, and the solve then starts from it clipped).
         weights: (3,) or (N, 3) W_S of eq. 2.17 (> 0); default ones.
         robot: default :func:`reach_jax.drc_hubo`. hand: "right" or "left".
         options: solver settings; ``SolverOptions(objective="energy")``
