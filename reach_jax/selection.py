@@ -291,7 +291,9 @@ def _shoulder_distance(table, mm_des, rpy, target, theta0, robot, hand, reach: s
     if reach == "paper":
         return lookup_l0(table, mm_des, rpy)
     l_lo, l_hi, ok = lookup_band(table, mm_des, rpy)
-    standing = jnp.linalg.norm(target - shoulder_position(jnp.where(jnp.isfinite(theta0), theta0, 0.0), robot, hand))
+    # Θ0 projected onto the bounds: the feasible posture nearest to Θ0 (docs/derivations.md#the-distance-band)
+    th = jnp.clip(jnp.where(jnp.isfinite(theta0), theta0, 0.0), robot.theta_min, robot.theta_max)
+    standing = jnp.linalg.norm(target - shoulder_position(th, robot, hand))
     return jnp.clip(standing, l_lo, l_hi), ok
 
 
