@@ -56,3 +56,15 @@ def test_installed_core_packages_are_the_tested_set():
 def test_pip_check():
     out = subprocess.run([sys.executable, "-m", "pip", "check"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_readme_test_command_is_what_ci_runs():
+    """The README's second quickstart command is the one .ci/run runs (python3 there, python in the README)."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"## Quickstart\n+```bash\n(.*?)```", readme, re.S).group(1).strip().splitlines()
+    assert len(block) == 2, block  # exactly two commands: the demo, the tests
+    assert all("-c constraints.txt" in line for line in block)
+    ci = [ln for ln in (ROOT / ".ci" / "run").read_text().splitlines() if "pytest" in ln and not ln.startswith("#")]
+    assert len(ci) == 1
+    norm = ci[0].replace("python3 -m pip install --quiet", "pip install").replace("python3 ", "python ")
+    assert norm == block[1]
