@@ -23,11 +23,13 @@ def enable_compilation_cache(min_compile_seconds: float = 0.0) -> pathlib.Path:
     a second notebook session or CLI call loads them in about a second. The default 0 also keeps the
     small programs of eager operations (controller design, metrics): on a 2-core CPU their ~150
     compiles took 7 s of each ``reach-jax balance`` call under JAX's default threshold (1 s), 1.5 s
-    from the cache. Returns the folder used.
+    from the cache. Returns the folder used. ``REACH_JAX_NO_COMPILATION_CACHE=1`` makes this a no-op.
     """
     import jax
 
     path = cache_dir() / "xla"
+    if os.environ.get("REACH_JAX_NO_COMPILATION_CACHE"):  # set by the test suite: see tests/conftest.py
+        return path
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
     return path

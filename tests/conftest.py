@@ -30,22 +30,19 @@ def robot():
 
 @pytest.fixture(scope="session", autouse=True)
 def _cache_dir(tmp_path_factory):
-    """One cache for the whole test run, out of the user's: reach tables and compiled XLA programs.
+    """One reach-table cache for the whole test run, out of the user's, shared by both xdist workers (their
+    base temp folders have one parent) and every subprocess the tests start (notebooks, README blocks).
 
-    Shared by both xdist workers (their base temp folders have one parent) and by every subprocess
-    the tests start (notebooks, README blocks, the CLI), through REACH_JAX_CACHE and
-    JAX_COMPILATION_CACHE_DIR: a program compiled once in the run is loaded, not compiled, by the
-    others (the suite is compile-bound on a 2-core CPU). Programs that compile in under a second
-    are not worth the disk.
+    JAX's persistent compilation cache stays off in the tests (REACH_JAX_NO_COMPILATION_CACHE, which
+    ``rj.enable_compilation_cache`` honours, also in notebooks and CLI calls): writing one of the MJX
+    humanoid programs to it crashed a worker with a segmentation fault inside jax's cache write
+    (``put_executable_and_time``, jax 0.10.2, CPU).
     """
     base = tmp_path_factory.getbasetemp()
     root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "reach_jax_cache"
     root.mkdir(exist_ok=True)
     os.environ["REACH_JAX_CACHE"] = str(root)
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = str(root / "xla")
-    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "1.0"
-    jax.config.update("jax_compilation_cache_dir", str(root / "xla"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    os.environ["REACH_JAX_NO_COMPILATION_CACHE"] = "1"
 
 
 @pytest.fixture(scope="session")
