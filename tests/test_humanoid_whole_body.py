@@ -23,7 +23,9 @@ def g1_posed():
     n = 12
     targets = np.stack([rng.uniform(0.2, 0.35, n), rng.uniform(-0.25, -0.05, n), rng.uniform(0.4, 0.8, n)], -1)
     mm = 0.7 * float(np.max(np.asarray(table.mm)))
-    sol = rj.select_postures(targets.astype(np.float32), mm, robot, "right", table=table)
+    # keep: every lane is posed (the tests below check the valid ones against MuJoCo, and the pose's
+    # validity as a MuJoCo state on all)
+    sol = rj.select_postures(targets.astype(np.float32), mm, robot, "right", table=table, invalid="keep")
     post = wb.whole_body_posture(robot, sol.theta, sol.q_arm, targets.astype(np.float32))
     return robot, targets, sol, post, wb.verify(robot, post.qpos, targets)
 

@@ -505,9 +505,9 @@ def test_far_targets_unreachable(robot, model):
     T = np.array([[5.0, 0.0, 1.0], [-5.0, -5.0, 0.0], [0.0, 0.0, 6.0], [0.0, -5.0, 1.0]])
     sol = _solve_small(T, 0.6, robot=robot)
     np.testing.assert_array_equal(np.asarray(sol.status), rj.Status.UNREACHABLE)
-    theta = np.asarray(sol.theta)
-    assert np.all(np.isfinite(theta)) and np.all(np.isfinite(np.asarray(sol.lam)))
-    assert np.all(theta >= model.lo) and np.all(theta <= model.hi)
+    # No answer, so no posture: NaN (the batched entry point never returns the last iterate)
+    assert np.all(np.isnan(np.asarray(sol.theta))) and np.all(np.isnan(np.asarray(sol.lam)))
+    assert np.all(np.isfinite(np.asarray(sol.l0)))  # the diagnostics stay
 
 
 def test_large_yaw_weight_keeps_yaw(robot, model):
@@ -568,9 +568,11 @@ def test_property_ok_lanes_satisfy_constraint(robot, frac, angles, l0):
     solver_codes = (rj.Status.CONVERGED, rj.Status.BOUND_LIMITED, rj.Status.UNREACHABLE, rj.Status.MAX_ITER)
     assert status in (*solver_codes, rj.Status.NOT_MINIMUM)
     th = np.asarray(sol.theta[0])
-    assert np.all(np.isfinite(th)) and np.all(th >= model.lo) and np.all(th <= model.hi)
     if rj.Status.is_ok(status):
+        assert np.all(np.isfinite(th)) and np.all(th >= model.lo) and np.all(th <= model.hi)
         assert abs(np.linalg.norm(T - model.P(th)) - l0) < _DIST_TOL
+    else:
+        assert np.all(np.isnan(th))  # no answer, no posture
 
 
 @settings(max_examples=40, deadline=None)
