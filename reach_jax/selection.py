@@ -378,12 +378,12 @@ def _finish(sol: PostureSolution, invalid: str) -> PostureSolution:
     return _mask_invalid(sol) if invalid == "nan" else sol
 
 
-@functools.partial(jax.jit, static_argnames=("hand", "options", "invalid"))
-def _solve_pelvis_batch(targets, l0, theta0, weights, payload, robot, hand, options, invalid="nan"):
+@functools.partial(jax.jit, static_argnames=("hand", "options"))
+def _solve_pelvis_batch(targets, l0, theta0, weights, payload, robot, hand, options):
     def one(t, l, t0, w, p):
         return solve_pelvis_one(t, l, t0, w, robot, hand, options, p)
 
-    return _finish(jax.vmap(one)(targets, l0, theta0, weights, payload), invalid)
+    return _mask_invalid(jax.vmap(one)(targets, l0, theta0, weights, payload))
 
 
 @functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "invalid", "reach"))
