@@ -138,6 +138,12 @@ def _pelvis(
 
 _SAFE_TARGET = (0.3, -0.3, 0.6)
 
+MM_RTOL = 1e-3
+"""Default relative tolerance on the manipulability: a valid lane has mm ≥ mm_des·(1 − MM_RTOL)."""
+
+PASSES = 3
+"""table → pelvis → arm passes of :func:`select_postures` (:func:`select_posture`'s ``passes``)."""
+
 
 @full_precision
 def solve_pelvis_one(
@@ -220,8 +226,8 @@ def select_posture(
     hand: Hand = "right",
     options: SolverOptions = SolverOptions(),
     ik_options: ArmIKOptions = ArmIKOptions(),
-    mm_rtol: float = 0.02,
-    passes: int = 2,
+    mm_rtol: float = MM_RTOL,
+    passes: int = PASSES,
     payload: jax.Array | float = 0.0,
     reach: str = "band",
 ) -> PostureSolution:
@@ -246,55 +252,94 @@ def select_posture(
             the same distance. "paper": equal to the band's far end, l0 = g⁻¹(mm_des)
             (eq. 2.3, the paper).
     """
+    sol, _ = _select_passes(
+        target, mm_des, orientation, theta0, weights, robot, table, hand, options, ik_options, mm_rtol, passes,
+        payload, reach,
+    )  # fmt: skip
+    return sol
+
+
+@full_precision
+def _select_passes(
+    target, mm_des, orientation, theta0, weights, robot, table, hand, options, ik_options, mm_rtol, passes, payload,
+    reach, retry=None,
+):  # fmt: skip
+    """``select_posture`` and its retry state ``(ask, frac, settled)``: ``settled`` lanes met mm_des, or no
+    retry can help them (non-finite input, mm_des above the table). ``retry``: the ``(ask, frac)`` to start
+    from (default: the first pass); the batched entry point re-runs unsettled lanes from it on the host."""
     finite = _all_finite(target, mm_des, orientation)
     mm_safe = jnp.where(finite, mm_des, 0.0)
     rpy = jnp.where(finite, orientation, 0.0)
     tgt = jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype))
 
-    def one_pass(ask):
-        l0, mm_ok = _shoulder_distance(table, ask, rpy, tgt, theta0, robot, hand, reach)
+    def one_pass(ask, frac):
+        l0, mm_ok = _shoulder_distance(table, ask, rpy, tgt, theta0, robot, hand, reach, frac)
         red = solve_pelvis_one(jnp.where(finite, target, jnp.nan), l0, theta0, weights, robot, hand, options, payload)
         theta_safe = jnp.where(jnp.isfinite(red.theta), red.theta, 0.0)
         q, reached, mm, perr = _arm(tgt, theta_safe, rpy, l0, table, robot, hand, ik_options)
         return red, mm_ok, q, reached, mm, perr
 
     def refine(_, carry):
-        # Each pass asks the table for more manipulability where the arm fell short (so l0
-        # shrinks); lanes that met mm_des repeat the same computation (fixed budget, and one
-        # compiled copy of the pipeline).
-        ask, _ = carry
-        res = one_pass(ask)
-        reached, mm = res[3], res[4]
-        short = reached & (mm < mm_safe * (1.0 - mm_rtol)) & (mm > 0)
-        ask = jnp.where(short, ask * jnp.minimum(mm_safe / jnp.where(short, mm, 1.0), 1.5), ask)
-        return ask, res
+        # A pass that met mm_des is kept; the others try again (a fixed budget, one compiled copy of the
+        # pipeline). The table holds the best manipulability for a hand straight below the shoulder; in
+        # other directions the arm can fall short of it, or miss the orientation, at the band's end.
+        # "band": l0 moves a quarter of the way from the first choice to the band's middle, then all the
+        # way. "paper": a short arm asks the table for more manipulability, mm_des·(mm_des / mm), so a
+        # shorter l0 (a failed pelvis solve or IK repeats).
+        ask, frac, done, best = carry
+        res = one_pass(ask, frac)
+        red, _, _, reached, mm, _ = res
+        arm_ok = Status.is_ok_jax(red.status) & reached
+        good = arm_ok & (mm >= mm_safe * (1.0 - mm_rtol))
+        short = arm_ok & ~good & (mm > 0)
+        best = jax.tree_util.tree_map(lambda b, r: jnp.where(done, b, r), best, res)
+        retry = ~done & ~good
+        if reach == "paper":
+            ask = jnp.where(retry & short, ask * jnp.minimum(mm_safe / jnp.where(short, mm, 1.0), 1.5), ask)
+        else:
+            frac = jnp.where(retry, jnp.where(frac == 0, 0.25, 1.0), frac)
+        return ask, frac, done | good, best
 
-    init = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(one_pass, mm_safe))
-    _, (red, mm_ok, q, reached, mm, perr) = jax.lax.fori_loop(0, passes, refine, (mm_safe, init))
+    init = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(one_pass, mm_safe, 0.0))
+    ask0, frac0 = (mm_safe, jnp.zeros((), mm_safe.dtype)) if retry is None else retry
+    ask0, frac0 = jnp.where(finite, ask0, mm_safe), jnp.where(finite, frac0, 0.0)
+    start = (jnp.asarray(ask0, mm_safe.dtype), jnp.asarray(frac0, mm_safe.dtype), jnp.array(False), init)
+    ask, frac, done, (red, mm_ok, q, reached, mm, perr) = jax.lax.fori_loop(0, passes, refine, start)
     status = _arm_status(red.status, mm_ok, reached, mm, mm_safe, mm_rtol)
     bad = ~finite | (red.status == Status.NONFINITE_INPUT)
     nan = jnp.asarray(jnp.nan, q.dtype)
-    return dataclasses.replace(
+    sol = dataclasses.replace(
         red,
         status=jnp.where(bad, Status.NONFINITE_INPUT, status).astype(jnp.int32),
         q_arm=jnp.where(bad, nan, q),
         mm=jnp.where(bad, nan, mm),
         hand_error=jnp.where(bad, nan, perr),
     )
+    return sol, (ask, frac, done | bad | ~mm_ok)
+
 
 
 REACH = ("band", "paper")
 
 
-def _shoulder_distance(table, mm_des, rpy, target, theta0, robot, hand, reach: str):
-    """(l0, ok): the distance the pelvis solve puts the shoulder at (``select_posture``'s ``reach``)."""
+def _shoulder_distance(table, mm_des, rpy, target, theta0, robot, hand, reach: str, frac=0.0):
+    """(l0, ok): the distance the pelvis solve puts the shoulder at (``select_posture``'s ``reach``).
+
+    ``frac`` ∈ [0, 1] ("band" only): that fraction of the way from the first choice (the standing distance
+    clipped to the band) to the band's middle, for a retry.
+    """
     if reach == "paper":
         return lookup_l0(table, mm_des, rpy)
     l_lo, l_hi, ok = lookup_band(table, mm_des, rpy)
+    first = _standing_in_band(l_lo, l_hi, target, theta0, robot, hand)
+    return first + frac * (0.5 * (l_lo + l_hi) - first), ok
+
+
+def _standing_in_band(l_lo, l_hi, target, theta0, robot, hand):
     # Θ0 projected onto the bounds: the feasible posture nearest to Θ0 (docs/derivations.md#the-distance-band)
     th = jnp.clip(jnp.where(jnp.isfinite(theta0), theta0, 0.0), robot.theta_min, robot.theta_max)
     standing = jnp.linalg.norm(target - shoulder_position(th, robot, hand))
-    return jnp.clip(standing, l_lo, l_hi), ok
+    return jnp.clip(standing, l_lo, l_hi)
 
 
 @full_precision
@@ -308,7 +353,7 @@ def select_posture_two_hands(
     tables: tuple[ReachTable, ReachTable],
     options: SolverOptions = SolverOptions(),
     ik_options: ArmIKOptions = ArmIKOptions(),
-    mm_rtol: float = 0.02,
+    mm_rtol: float = MM_RTOL,
     payload: jax.Array | float = 0.0,
 ) -> PostureSolution:
     """Both hands on two points with one pelvis posture (Fig. 7c): two constraints 2.7.2, λ ∈ R².
@@ -395,6 +440,60 @@ def _select_batch(
         return select_posture(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, payload=p, reach=reach)
 
     return _finish(jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload), invalid)
+
+
+@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "reach", "passes"))
+def _select_state_batch(
+    targets, mm_des, orientation, theta0, weights, payload, ask, frac, robot, table, hand, options, ik_options, mm_rtol,
+    reach="band", passes=1,
+):  # fmt: skip
+    """``passes`` passes of ``_select_passes`` per lane from the retry state (ask, frac); unmasked."""
+
+    def one(t, m, o, t0, w, p, a, f):
+        return _select_passes(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, passes, p, reach, (a, f))
+
+    return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload, ask, frac)
+
+
+def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reach, devices) -> PostureSolution:
+    """select_postures on the CPU: one pass in every lane, then further passes for the unsettled lanes only.
+
+    The same passes and the same answers as the in-lane loop of :func:`select_posture`, at the cost of the
+    lanes that need them (a few per cent). Retries run in chunks of one size per batch size N: N itself up to
+    4096 lanes (the program already compiled), else ⌈N/8⌉ capped at 4096, compiled with the first call.
+    """
+    mm = args[1]
+    static = (robot, table, hand, options, ik_options, mm_rtol, reach)
+    sol, (ask, frac, settled) = sharding.call(
+        _select_state_batch, list(args) + [mm, jnp.zeros_like(mm)], static, devices
+    )  # fmt: skip
+    n = int(mm.shape[0])
+    chunk = n if n <= _FALLBACK_CHUNK else min(-(-n // 8), _FALLBACK_CHUNK)
+    host = [np.asarray(a) for a in args]
+    key = ("select", chunk, str(mm.dtype), robot.name, table.robot_key, hand, options, ik_options, mm_rtol, reach)
+    if chunk != n and key not in _FALLBACK_COMPILED:  # compiled with the first call: later calls never compile
+        z = np.zeros(chunk, int)
+        _select_state_batch(*[jnp.asarray(a[z]) for a in host], mm[z], jnp.zeros(chunk, mm.dtype), *static)
+        _FALLBACK_COMPILED.add(key)
+    state = [np.array(x) for x in (ask, frac, settled)]
+    out = None
+    for _ in range(PASSES - 1):
+        redo = np.nonzero(~state[2])[0]
+        if redo.size == 0:
+            break
+        out = out if out is not None else jax.tree_util.tree_map(np.array, sol)
+        for s in range(0, redo.size, chunk):
+            ids = redo[s : s + chunk]
+            idx = np.concatenate([ids, np.full(chunk - ids.size, ids[0])])
+            alt, st = _select_state_batch(
+                *[jnp.asarray(a[idx]) for a in host], jnp.asarray(state[0][idx]), jnp.asarray(state[1][idx]), *static
+            )  # fmt: skip
+            k = ids.size
+            for name in ("theta", "lam", "l0", "status", "iterations", "kkt", "q_arm", "mm", "hand_error"):
+                getattr(out, name)[ids] = np.asarray(getattr(alt, name))[:k]
+            for j in range(3):
+                state[j][ids] = np.asarray(st[j])[:k]
+    return sol if out is None else jax.tree_util.tree_map(jnp.asarray, out)
 
 
 @functools.partial(jax.jit, static_argnames=("options", "ik_options", "mm_rtol"))
@@ -540,7 +639,7 @@ def select_postures(
     weights=None,
     options: SolverOptions | None = None,
     ik_options: ArmIKOptions | None = None,
-    mm_rtol: float = 0.02,
+    mm_rtol: float = MM_RTOL,
     payload=None,
     devices: Devices = None,
     invalid: str = "nan",
@@ -579,11 +678,13 @@ def select_postures(
     V.positive(mm, "mm_des")
     rpy = _orientation(orientation, n, table)
     to = functools.partial(V.to_jax, dtype=dtype)
+    args = [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))]
+    options, ik_options = options or SolverOptions(), ik_options or ArmIKOptions()
+    if host_fallback() and not V.traced(args, robot, table):  # retries for the unsettled lanes only
+        sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices)
+        return _finish(sol, invalid)
     return sharding.call(
-        _select_batch,
-        [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))],
-        (robot, table, hand, options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol), invalid, reach),
-        devices,
+        _select_batch, args, (robot, table, hand, options, ik_options, float(mm_rtol), invalid, reach), devices
     )
 
 
@@ -598,7 +699,7 @@ def select_postures_two_hands(
     weights=(1.0, 1.0, 100.0),
     options: SolverOptions | None = None,
     ik_options: ArmIKOptions | None = None,
-    mm_rtol: float = 0.02,
+    mm_rtol: float = MM_RTOL,
     payload=None,
 ) -> PostureSolution:
     """Two-hand reaching (Fig. 7c): one pelvis posture, each hand on its point.

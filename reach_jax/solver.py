@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import jax
 import jax.numpy as jnp
 from jax import lax
 
@@ -70,9 +71,11 @@ class SolverOptions:
             lanes, compacted (same results).
         start: the first start: "theta0" (Θ0 clipped to the bounds),
             "height" (Θ0 with θ1 moved onto the constraint, :func:`_height_start`),
-            "displacement" (the displacement-optimal posture, solved first in
-            the same lane: cheap next to an energy solve) or "auto" (=
-            "theta0"). The fallback start (``starts=2``) is "height" for the
+            "grid" (the best node of a coarse pitch × yaw search with the height
+            in closed form, :func:`_grid_start`), "displacement" (the
+            displacement-optimal posture, solved first in the same lane: cheap
+            next to an energy solve) or "auto" (= "theta0"). The fallback start
+            (``starts=2``) is "grid" for the
             displacement objective and "displacement" for the energy ones
             after "theta0", and "theta0" after the others. For the energy
             objective the Θ0 start is the one that converges: from the
@@ -92,6 +95,8 @@ class SolverOptions:
             barely loads yaw, so without it yaw is nearly free and the
             minimum is not isolated (the second-order test fails).
         energy: the energy model, measure and profile (:class:`EnergyOptions`).
+        grid: nodes per axis of the "grid" start (:func:`_grid_start`): pitch × yaw over the bounds, the
+            height in closed form, the node of least objective.
         implicit_diff: differentiate the solution by the implicit function
             theorem on the KKT system (:mod:`reach_jax.implicit`); False
             differentiates through the unrolled LM iterations instead (for
@@ -113,6 +118,7 @@ class SolverOptions:
     energy_reg: float = 1e-2
     energy: EnergyOptions = EnergyOptions()
     implicit_diff: bool = True
+    grid: int = 9
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -123,6 +129,7 @@ class SolverOptions:
         r("max_iter", self.max_iter, 1, integer=True)
         r("unroll", self.unroll, 1, integer=True)
         r("starts", self.starts, 1, 2, integer=True)
+        r("grid", self.grid, 2, integer=True)
         r("damping", self.damping, 0.0)
         r("max_step", self.max_step, 0.0, low_open=True)
         r("reach_tol", self.reach_tol, 0.0)
@@ -139,10 +146,10 @@ class SolverOptions:
         return "theta0" if self.start == "auto" else self.start
 
     def fallback_start(self) -> str:
-        """The second start: after "theta0", "height" (displacement objective) or "displacement"; else "theta0"."""
+        """The second start: after "theta0", "grid" (displacement objective) or "displacement"; else "theta0"."""
         if self.first_start() != "theta0":
             return "theta0"
-        return "height" if self.objective == "displacement" else "displacement"
+        return "grid" if self.objective == "displacement" else "displacement"
 
     def objective_weights(self) -> tuple[float, float]:
         """(weight of the displacement term, weight of E/E_unit) of f."""
@@ -159,7 +166,7 @@ class SolverOptions:
 
 
 OBJECTIVES = ("displacement", "energy", "weighted")
-STARTS = ("auto", "theta0", "height", "displacement")
+STARTS = ("auto", "theta0", "height", "displacement", "grid")
 
 
 def _dot3(a, b):
@@ -375,6 +382,8 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
             return clipped
         if name == "height":
             return _height_start(prob, clipped)
+        if name == "grid":
+            return _grid_start(prob, clipped, options.grid)
         pre = dataclasses.replace(options, objective="displacement", starts=1, start="theta0")
         th = lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, pre)["theta"]
         return [th[..., i] for i in range(3)]
@@ -427,6 +436,36 @@ def _height_start(prob: _Problem, th):
     pick_a = (fa & ~fb) | (fa & fb & a_nearer) | (~fa & ~fb & a_nearer)
     near = jnp.clip(jnp.where(pick_a, a, b), lo1, hi1)
     return [jnp.where(disc >= 0, near, jnp.clip(level, lo1, hi1)), th[1], th[2]]
+
+
+def _grid_start(prob: _Problem, th0, n: int):
+    """The best node of a coarse global search: pitch × yaw on an n × n grid over the bounds, θ1 in closed form.
+
+    With pitch and yaw fixed, the first constraint is a quadratic in θ1 (:func:`_height_start`): each node
+    gives up to two exact roots; the start is the root within the θ1 bounds of least objective f (the whole
+    f, an energy term included). Where no node has one, the node nearest to the constraint (least
+    |‖T − P‖ − l0|, θ1 clipped). Two hands use the first constraint. 2·n² evaluations of f, no iterations.
+    """
+    dtype = jnp.result_type(th0[0])
+    t = jnp.linspace(0.0, 1.0, n, dtype=dtype)
+    pitch = prob.lo[1] + (prob.hi[1] - prob.lo[1]) * t
+    yaw = prob.lo[2] + (prob.hi[2] - prob.lo[2]) * t
+    p2, p3 = [x.reshape(-1) for x in jnp.meshgrid(pitch, yaw, indexing="ij")]
+    T, l0 = prob.T[0], prob.l0[0]
+    P, _, _ = shoulder_terms([jnp.zeros_like(p2), p2, p3], prob.d12[0], prob.lb, prob.theta01)
+    rho2 = (T[0] - P[0]) ** 2 + (T[1] - P[1]) ** 2
+    disc = l0 * l0 - rho2
+    level = T[2] - P[2]  # the θ1 that puts the shoulder level with the target (P_z is θ1 + P_z at θ1 = 0)
+    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    two = functools.partial(jnp.concatenate, axis=0)
+    h = two([level - root, level + root])
+    pp, yy = two([p2, p2]), two([p3, p3])
+    exact = (two([disc, disc]) >= 0) & (h >= prob.lo[0]) & (h <= prob.hi[0])
+    h = jnp.clip(h, prob.lo[0], prob.hi[0])
+    f = jax.vmap(lambda a, b, c: prob.objective_terms([a, b, c])[0])(h, pp, yy)
+    gap = jnp.abs(jnp.sqrt(two([rho2, rho2]) + (two([level, level]) - h) ** 2) - l0)
+    best = jnp.where(jnp.any(exact), jnp.argmin(jnp.where(exact, f, jnp.inf)), jnp.argmin(gap))
+    return [h[best], pp[best], yy[best]]
 
 
 def certainly_unreachable(prob: _Problem, j: int, slack: float):

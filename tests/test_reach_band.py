@@ -6,6 +6,7 @@ eq. 2.6 written out here (P = (0, 0, θ01 + θ1) + R_y(θ2) R_z(θ3) (0, d12, lb
 kinematics. ``reach="paper"`` keeps the paper's equality at the band's far end.
 """
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -83,11 +84,17 @@ def test_band_optimum_matches_slsqp_and_stands_still_where_it_can(robot, small_t
     lows, highs = np.asarray(robot.theta_min), np.asarray(robot.theta_max)
     starts = [np.zeros(3)] + [rng.uniform(lows, highs) for _ in range(6)]
     standing = np.linalg.norm(T - _shoulder(np.zeros(3), robot), axis=1)
+    # The first pass alone (the distance first chosen, no retry): where it is valid, it is the answer.
+    r64, t64 = robot.astype(jnp.float64), small_table.astype(jnp.float64)
+    first = jax.jit(jax.vmap(lambda t: rj.select_posture(
+        t, jnp.asarray(MM), jnp.zeros(3), jnp.zeros(3), jnp.asarray(W), r64, t64, passes=1)))(jnp.asarray(T))
+    first_ok = np.asarray(first.ok)
+    assert first_ok.sum() >= 12
     checked = 0
     for i in range(T.shape[0]):
         best = _oracle(T[i], robot, lo, hi, starts)
         ok = bool(rj.Status.is_ok(sol.status[i]))
-        if lo <= standing[i] <= hi:  # standing already reaches the band: no motion at all
+        if lo <= standing[i] <= hi and first_ok[i]:  # standing reaches the band, and the arm meets mm_des there
             assert ok and np.all(np.abs(np.asarray(sol.theta[i])) <= 1e-12), (i, rj.Status(int(sol.status[i])).name)
             assert float(sol.l0[i]) == pytest.approx(standing[i], abs=1e-9)
         if ok:
@@ -95,8 +102,11 @@ def test_band_optimum_matches_slsqp_and_stands_still_where_it_can(robot, small_t
             d = np.linalg.norm(T[i] - _shoulder(th, robot))
             assert lo - 1e-6 <= d <= hi + 1e-6  # in the band (checked on eq. 2.6 written here)
             assert best is not None
-            assert float(W @ th**2) <= best + 1e-6, (i, float(W @ th**2), best)  # never worse than SLSQP
-            checked += 1
+            if first_ok[i]:  # the first pass gave the answer
+                assert abs(float(sol.l0[i]) - np.clip(standing[i], lo, hi)) < 1e-9
+                assert float(W @ th**2) <= best + 1e-6, (i, float(W @ th**2), best)  # never worse than SLSQP
+                checked += 1
+            # else a retry moved l0 into the band, where the arm met mm_des: valid, not the pelvis-only optimum
     assert checked >= 12
 
 

@@ -30,7 +30,7 @@ from reach_jax.bench import peers as P
 from reach_jax.bench.targets import reachable_targets
 from reach_jax.bench.timing import Row, environment, fmt_row, row_from_times, time_compiled, time_eager, time_host
 from reach_jax.robot import drc_hubo
-from reach_jax.selection import _select_batch, _solve_pelvis_batch, host_fallback, solve_pelvis
+from reach_jax.selection import MM_RTOL, _select_batch, _solve_pelvis_batch, host_fallback, solve_pelvis
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
 
@@ -285,7 +285,7 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
     T_all, _ = reachable_targets(robot, max(batches), seed=1)
     rows, last = [], None
     for reach in ("band", "paper"):
-        static = dict(hand="right", options=SolverOptions(), ik_options=ArmIKOptions(), mm_rtol=0.02, reach=reach)
+        static = dict(hand="right", options=SolverOptions(), ik_options=ArmIKOptions(), mm_rtol=MM_RTOL, reach=reach)
         for n in batches:
             fargs = (jnp.asarray(T_all[:n], dt), jnp.full((n,), 0.04, dt), jnp.zeros((n, 3), dt),
                      jnp.zeros((n, 3), dt), jnp.ones((n, 3), dt), jnp.zeros(n, dt), r, tab)  # fmt: skip
