@@ -44,7 +44,10 @@ class SolverOptions:
     """Static settings of the pelvis LM solve (hashable; changing one recompiles).
 
     Attributes:
-        max_iter: fixed number of LM iterations per lane.
+        max_iter: fixed number of LM iterations per lane; default 12, and 30 for
+            the signed energy (the paper's criterion), whose optimum lies on the
+            bounds (gravity's work is linear in θ1 and falls with |θ2|): from the
+            grid start 2 of 6 sample targets needed more than 12.
         damping: W_N = damping · I of eq. 2.11.
         residual_weights: diagonal of W_E (eq. 2.11–2.12), length 3 + m, or
             None for identity.
@@ -74,7 +77,9 @@ class SolverOptions:
             "grid" (the best node of a coarse pitch × yaw search with the height
             in closed form, :func:`_grid_start`), "displacement" (the
             displacement-optimal posture, solved first in the same lane: cheap
-            next to an energy solve) or "auto" (= "theta0"). The fallback start
+            next to an energy solve) or "auto" (= "theta0"; "grid" for the signed
+            energy: from Θ0, 6 of 6 sample targets ended MAX_ITER, from the grid
+            none, at 30 iterations). The fallback start
             (``starts=2``) is "grid" for the
             displacement objective and "displacement" for the energy ones
             after "theta0", and "theta0" after the others. For the energy
@@ -103,7 +108,7 @@ class SolverOptions:
             comparison; slower and less accurate for a small ``max_iter``).
     """
 
-    max_iter: int = 12
+    max_iter: int | None = None
     damping: float = 1e-9
     residual_weights: tuple[float, ...] | None = None
     max_step: float = 0.35
@@ -125,6 +130,8 @@ class SolverOptions:
             raise UnknownNameError(f"SolverOptions.objective: {self.objective!r} is not one of {OBJECTIVES}")
         if self.start not in STARTS:
             raise UnknownNameError(f"SolverOptions.start: {self.start!r} is not one of {STARTS}")
+        if self.max_iter is None:  # frozen: resolve the default once, so equal settings hash equal
+            object.__setattr__(self, "max_iter", 30 if self._signed_energy() else 12)
         r = functools.partial(in_range, "SolverOptions")
         r("max_iter", self.max_iter, 1, integer=True)
         r("unroll", self.unroll, 1, integer=True)
@@ -141,9 +148,14 @@ class SolverOptions:
             for w in self.residual_weights:
                 r("residual_weights", w, 0.0, low_open=True)
 
+    def _signed_energy(self) -> bool:
+        return self.objective != "displacement" and self.energy.measure == "signed"
+
     def first_start(self) -> str:
-        """The start "auto" resolves to ("theta0"), or ``start`` itself."""
-        return "theta0" if self.start == "auto" else self.start
+        """The start "auto" resolves to: "grid" for the signed energy, else "theta0"; or ``start`` itself."""
+        if self.start != "auto":
+            return self.start
+        return "grid" if self._signed_energy() else "theta0"
 
     def fallback_start(self) -> str:
         """The second start: after "theta0", "grid" (displacement objective) or "displacement"; else "theta0"."""

@@ -560,3 +560,59 @@ def test_bad_payload_and_objective_raise(robot):
         rj.SolverOptions(objective="energy", start="nope")
     with pytest.raises(rj.UnknownNameError):
         rj.SolverOptions(energy=EnergyOptions(measure="nope"))
+
+
+# ----------------------------------------------------------------------------- the paper's signed criterion
+
+
+def test_signed_energy_reaches_the_bound_optimum_of_slsqp(robot):
+    """The paper's criterion (signed work, ramp profile, reach cycle) solves to SLSQP's best optimum.
+
+    Gravity's work is linear in θ1 and falls with |θ2|, so the optimum lies on the bounds; the default
+    options for it (grid start, 30 iterations) must find the same minimum as a multi-start SLSQP (bound
+    corners and random starts) on f = E/E_unit + energy_reg·displacement, with the constraint written out
+    in NumPy here (eq. 2.6).
+    """
+    from scipy.optimize import minimize
+
+    signed = EnergyOptions(measure="signed", profile="ramp", cycle="reach")
+    opts = rj.SolverOptions(objective="energy", energy=signed)
+    assert opts.first_start() == "grid" and opts.max_iter == 30
+    T, l0 = reachable_targets(robot, 8, seed=1)
+    payload = 3.0
+    sol = rj.solve_pelvis(T, l0, robot=robot, options=opts, payload=payload)
+    r64 = robot.astype(jnp.float64)
+
+
+    @jax.jit
+    def f_and_grad(theta, target):
+        def f(th):
+            e = energy_term(th, target[None], jnp.zeros(3, th.dtype), jnp.asarray(payload), r64, ("right",), signed)
+            return e + opts.energy_reg * jnp.sum(th**2)
+
+        return jax.value_and_grad(f)(theta)
+
+    lo, hi = np.asarray(robot.theta_min), np.asarray(robot.theta_max)
+    rng = np.random.default_rng(3)
+    corners = [np.array([a, b, c]) for a in lo[:1] for b in (lo[1], hi[1]) for c in (lo[2], 0.0, hi[2])]
+    ok = np.asarray(sol.ok)
+    # Not every lane yet: on 64 reachable targets 80 % are valid (MAX_ITER 10, NOT_MINIMUM 3), from Θ0 ~0 %.
+    assert ok.sum() >= 6, sol.summary()
+    for i in np.nonzero(ok)[0]:
+
+        def fun(th, i=i):
+            v, g = f_and_grad(jnp.asarray(th), jnp.asarray(T[i]))
+            return float(v), np.asarray(g, np.float64)
+
+        cons = {"type": "eq", "fun": lambda th, i=i: np.linalg.norm(T[i] - _shoulder(th, robot)) - l0[i]}
+        best = np.inf
+        for x0 in [np.zeros(3), *corners, *rng.uniform(lo, hi, (4, 3))]:
+            r = minimize(fun, x0, jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=[cons],
+                         options=dict(ftol=1e-12, maxiter=300))  # fmt: skip
+            if r.success and abs(cons["fun"](r.x)) < 1e-7:
+                best = min(best, r.fun)
+        assert np.isfinite(best), i
+        ours = float(fun(np.asarray(sol.theta[i]))[0])
+        assert abs(np.linalg.norm(T[i] - _shoulder(np.asarray(sol.theta[i]), robot)) - l0[i]) < 1e-7
+        assert ours <= best + 1e-6 * max(1.0, abs(best)), (i, ours, best)  # SLSQP's best minimum, or better
+
