@@ -318,7 +318,6 @@ def _select_passes(
     return sol, (ask, frac, done | bad | ~mm_ok)
 
 
-
 REACH = ("band", "paper")
 
 
@@ -450,7 +449,8 @@ def _select_state_batch(
     """``passes`` passes of ``_select_passes`` per lane from the retry state (ask, frac); unmasked."""
 
     def one(t, m, o, t0, w, p, a, f):
-        return _select_passes(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, passes, p, reach, (a, f))
+        retry = (a, f)
+        return _select_passes(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, passes, p, reach, retry)
 
     return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload, ask, frac)
 
@@ -570,10 +570,16 @@ def solve_pelvis(
     args = [to(t), to(l0a), to(th0), to(w), to(_payload(payload, n))]
     options = options or SolverOptions()
     sharding.resolve_devices(devices)  # bad names raise before any work
-    if options.starts == 1 or not host_fallback() or V.traced(args, robot):  # traced: both starts in-lane
+    if not _host_fallback_for(options) or V.traced(args, robot):  # traced: both starts in-lane
         return sharding.call(_solve_pelvis_batch, args, (robot, hand, options), devices)
     sol = sharding.call(_solve_pelvis_batch, args, (robot, hand, dataclasses.replace(options, starts=1)), devices)
     return _fallback_start(sol, args, robot, hand, options)  # failed lanes were NaN already; re-solved ones merge in
+
+
+def _host_fallback_for(options: SolverOptions) -> bool:
+    """Whether :func:`solve_pelvis` compacts the second start onto the failed lanes (CPU, energy objectives:
+    the displacement objective keeps the lower of both starts' minima, so both run in every lane)."""
+    return options.starts > 1 and options.objective != "displacement" and host_fallback()
 
 
 def host_fallback() -> bool:

@@ -66,12 +66,13 @@ class SolverOptions:
             (:func:`combine_starts`). The problem is non-convex: on feasible
             random targets the single start ended on a wrong branch, or cycled
             against a bound (clip, release, clip), for ~5 % of lanes; with the
-            fallback ~1.7 %. Either way the method is local: a converged lane
-            is a constrained *local* minimum (KKT and second-order
-            conditions), not always the global one. Under vmap the fallback
-            costs a full second run for every lane; the batched
-            :func:`reach_jax.solve_pelvis` instead re-runs only the failed
-            lanes, compacted (same results).
+            fallback ~1.7 %. The method is local: a converged lane is a
+            constrained *local* minimum (KKT and second-order conditions). For
+            the displacement objective the second start, the grid's best node,
+            runs in every lane and the lower of two valid minima is kept, so
+            the answer is the global one wherever the grid lands in its basin.
+            For the energy objectives the batched :func:`reach_jax.solve_pelvis`
+            on the CPU re-runs only the failed lanes, compacted (same results).
         start: the first start: "theta0" (Θ0 clipped to the bounds),
             "height" (Θ0 with θ1 moved onto the constraint, :func:`_height_start`),
             "grid" (the best node of a coarse pitch × yaw search with the height
@@ -403,7 +404,8 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
     out = run(start_point(options.first_start()))
     if options.starts > 1:
         alt = run(start_point(options.fallback_start()))
-        take = combine_starts(out["status"], out["kkt"], alt["status"], alt["kkt"])
+        f = (out["objective"], alt["objective"]) if options.objective == "displacement" else (None, None)
+        take = combine_starts(out["status"], out["kkt"], alt["status"], alt["kkt"], *f)
         out = {k: jnp.where(take if v.ndim == take.ndim else take[..., None], alt[k], v) for k, v in out.items()}
     return out
 
@@ -415,13 +417,20 @@ def needs_fallback(status1):
     return ~Status.is_ok_jax(status1) & (status1 != Status.UNREACHABLE)
 
 
-def combine_starts(status1, kkt1, status2, kkt2):
+def combine_starts(status1, kkt1, status2, kkt2, f1=None, f2=None):
     """Where the second start's result replaces the first's (elementwise; NumPy or JAX arrays).
 
     Candidates (:func:`needs_fallback`) take the second result if it is
-    valid, or if neither is and its KKT error is smaller.
+    valid, or if neither is and its KKT error is smaller. With the objective
+    values ``f1``, ``f2`` (the displacement objective: both starts run in every
+    lane), a valid second result also replaces a valid first one of larger f:
+    the lower of two local minima.
     """
-    return needs_fallback(status1) & (Status.is_ok_jax(status2) | (kkt2 < kkt1))
+    take = needs_fallback(status1) & (Status.is_ok_jax(status2) | (kkt2 < kkt1))
+    if f1 is None:
+        return take
+    both = Status.is_ok_jax(status1) & Status.is_ok_jax(status2)
+    return take | (both & (f2 < f1 - 1e-9 * (1.0 + abs(f1))))
 
 
 def _height_start(prob: _Problem, th):

@@ -583,7 +583,6 @@ def test_signed_energy_reaches_the_bound_optimum_of_slsqp(robot):
     sol = rj.solve_pelvis(T, l0, robot=robot, options=opts, payload=payload)
     r64 = robot.astype(jnp.float64)
 
-
     @jax.jit
     def f_and_grad(theta, target):
         def f(th):
@@ -615,4 +614,3 @@ def test_signed_energy_reaches_the_bound_optimum_of_slsqp(robot):
         ours = float(fun(np.asarray(sol.theta[i]))[0])
         assert abs(np.linalg.norm(T[i] - _shoulder(np.asarray(sol.theta[i]), robot)) - l0[i]) < 1e-7
         assert ours <= best + 1e-6 * max(1.0, abs(best)), (i, ours, best)  # SLSQP's best minimum, or better
-

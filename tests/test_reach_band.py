@@ -86,8 +86,13 @@ def test_band_optimum_matches_slsqp_and_stands_still_where_it_can(robot, small_t
     standing = np.linalg.norm(T - _shoulder(np.zeros(3), robot), axis=1)
     # The first pass alone (the distance first chosen, no retry): where it is valid, it is the answer.
     r64, t64 = robot.astype(jnp.float64), small_table.astype(jnp.float64)
-    first = jax.jit(jax.vmap(lambda t: rj.select_posture(
-        t, jnp.asarray(MM), jnp.zeros(3), jnp.zeros(3), jnp.asarray(W), r64, t64, passes=1)))(jnp.asarray(T))
+    first = jax.jit(
+        jax.vmap(
+            lambda t: rj.select_posture(
+                t, jnp.asarray(MM), jnp.zeros(3), jnp.zeros(3), jnp.asarray(W), r64, t64, passes=1
+            )
+        )
+    )(jnp.asarray(T))
     first_ok = np.asarray(first.ok)
     assert first_ok.sum() >= 12
     checked = 0

@@ -19,10 +19,11 @@ import numpy as np
 import pytest
 
 import reach_jax as rj
+from reach_jax.selection import MM_RTOL
 
 _N_SELECT = 16
 _FIG5 = np.array([-0.40, -0.25, 0.10])  # paper Fig. 5 reaching point (m)
-from reach_jax.selection import MM_RTOL as _MM_RTOL  # select_postures' default mm_rtol
+_MM_RTOL = MM_RTOL  # select_postures' default mm_rtol
 _POS_TOL = 1e-4  # palm on the target (m): ArmIKOptions.pos_tol
 _ROT_TOL = 1e-3  # palm axis along the reach direction (rad): ArmIKOptions.rot_tol
 _DIST_TOL = 1e-9  # ‖T − P(Θ)‖ = l0 (m)

@@ -325,16 +325,17 @@ def _deviation(reachable):
 def test_matches_slsqp_where_same_minimum(reachable):
     """Where reach_jax lands on SLSQP's minimum (objective no worse), Θ agrees to 1e-6; that is most lanes."""
     ok, dev, excess = _deviation(reachable)
-    same = ok & (excess <= _OBJ_TOL)
-    print(f"max |Θ − Θ_SLSQP| on {same.sum()} matching lanes: {dev[same].max():.2e}")
+    same = ok & (np.abs(excess) <= _OBJ_TOL)
+    better = ok & (excess < -_OBJ_TOL)  # a lower minimum than all of SLSQP's starts found
+    print(f"max |Θ − Θ_SLSQP| on {same.sum()} matching lanes: {dev[same].max():.2e}; {better.sum()} lanes better")
     assert same.sum() >= 0.9 * _N
     assert np.all(dev[same] <= _THETA_TOL), np.flatnonzero(same & (dev > _THETA_TOL))
 
 
 @pytest.mark.xfail(
-    reason="KNOWN LIMITATION (a local method, as the paper's): solver.lm_pelvis can return a "
-    "non-global local minimum (θ1 on its upper bound 0.03) as "
-    "BOUND_LIMITED on 4 of 236 ok lanes; its objective exceeds SLSQP's by 0.010 to 2.07",
+    reason="KNOWN LIMITATION (a local method with a coarse global start): the lower of the minima from Θ0 "
+    "and from the grid's best node (SolverOptions.grid = 9) is still not SLSQP's best on 1 of 240 lanes "
+    "(objective excess 6e-4; before the grid start 4 lanes, 0.010 to 2.07; a 13 × 13 grid does not help)",
     strict=True,
     raises=AssertionError,
 )

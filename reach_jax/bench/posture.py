@@ -30,7 +30,13 @@ from reach_jax.bench import peers as P
 from reach_jax.bench.targets import reachable_targets
 from reach_jax.bench.timing import Row, environment, fmt_row, row_from_times, time_compiled, time_eager, time_host
 from reach_jax.robot import drc_hubo
-from reach_jax.selection import MM_RTOL, _select_batch, _solve_pelvis_batch, host_fallback, solve_pelvis
+from reach_jax.selection import (
+    MM_RTOL,
+    _host_fallback_for,
+    _select_batch,
+    _solve_pelvis_batch,
+    solve_pelvis,
+)
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
 
@@ -94,7 +100,7 @@ def bench_posture(
     ref = None  # reach_jax's answer on the first `big` targets
     for n in batches:
         args = _args(T_all, l0_all, n, dt)
-        first = replace(opts, starts=1) if host_fallback() else opts  # the program solve_pelvis runs first
+        first = replace(opts, starts=1) if _host_fallback_for(opts) else opts  # the program solve_pelvis runs first
         c, _, _ = time_compiled(_solve_pelvis_batch, (*args, jnp.zeros(n, dt), r), 0, hand="right", options=first)
         ts, out, _ = time_eager(lambda a=args: solve_pelvis(*a, robot=r, options=opts), repeat)
         ok = float(np.mean(Status.is_ok(out.status)))
