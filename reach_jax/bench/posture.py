@@ -35,6 +35,7 @@ from reach_jax.selection import (
     _host_fallback_for,
     _select_batch,
     _solve_pelvis_batch,
+    host_fallback,
     solve_pelvis,
 )
 from reach_jax.solver import SolverOptions
@@ -282,6 +283,7 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
     Σ θ_i² of its valid lanes (unit weights, Θ0 = 0).
     """
     from reach_jax.arm import ArmIKOptions
+    from reach_jax.selection import select_postures
     from reach_jax.table import reach_table
 
     dt = jnp.dtype(dtype)
@@ -306,6 +308,15 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
             log(fmt_row(rows[-1]))
             if reach == "band":
                 last = (fargs, rows[-1], n, static)
+            if host_fallback():  # what select_postures runs on the CPU: retries for the unsettled lanes only
+                T = np.asarray(T_all[:n], dt)
+                ts, out, first = time_eager(
+                    lambda T=T, k=reach: select_postures(T, 0.04, robot, table=tab, reach=k), repeat
+                )
+                ok = np.asarray(Status.is_ok(out.status))
+                label, note = f"{name} eager, CPU retries", f"ok {ok.mean():.1%}"
+                rows.append(row_from_times(label, n, first - min(ts), ts, note=note, group="full"))
+                log(fmt_row(rows[-1]))
     fl = None
     if floor:
         fargs, row, n, static = last
