@@ -228,9 +228,9 @@ def test_no_recompilation_for_same_shapes(robot):
         rj.solve_pelvis(T2, 0.5, robot=robot)  # broadcast arguments arrive with the same shapes
         rj.solve_pelvis(T2, 0.5, robot=rj.drc_hubo())  # an equal robot is data, not a static key
     assert _solve_pelvis_batch._cache_size() == size
-    # The counter does see a new static option: the main program and the fallback-start program.
+    # The counter does see a new static option: one program (the displacement solve runs both starts in-lane).
     rj.solve_pelvis(T2, 0.5, robot=robot, options=rj.SolverOptions(max_iter=13))
-    assert _solve_pelvis_batch._cache_size() == size + 2
+    assert _solve_pelvis_batch._cache_size() == size + 1
 
 
 # ----------------------------------------------------------------------------- eager validation

@@ -272,7 +272,8 @@ def test_solver_count_vmapped_and_two_starts(robot):
     two = _solve_count(robot, 12, starts=2, lanes=8)
     assert one.unknown == {} and two.unknown == {}
     assert np.isfinite(one.per_lane(8)["flops"]) and one.per_lane(8)["flops"] > 1000
-    assert 1.5 * one.flops < two.flops < 2.5 * one.flops  # the fallback start is a second full run
+    # the second start is a second full run plus the grid search of its start point (2·9² evaluations of f)
+    assert 1.5 * one.flops < two.flops < 3.5 * one.flops
     assert one.bytes_io == two.bytes_io
 
 
