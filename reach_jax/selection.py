@@ -285,8 +285,9 @@ def _select_passes(
         # other directions the arm can fall short of it, or miss the orientation, at the band's end.
         # "band": l0 moves 0.1, 0.35, then all of the way from the first choice to the band's middle
         # (_RETRY; on 300 targets against a full-posture optimiser, recall 99.3 % / 98.0 % at mm_des
-        # 0.02 / 0.04, against 98.7 % / 97.6 % with two retries at 0.25 and 1). "paper": a short arm asks the table for more manipulability, mm_des·(mm_des / mm), so a
-        # shorter l0 (a failed pelvis solve or IK repeats).
+        # 0.02 / 0.04, against 98.7 % / 97.6 % with two retries at 0.25 and 1). "paper": a short arm
+        # asks the table for more manipulability, mm_des·(mm_des / mm), so a shorter l0 (a failed
+        # pelvis solve or IK repeats).
         ask, frac, done, best = carry
         res = one_pass(ask, frac)
         red, _, _, reached, mm, _ = res
