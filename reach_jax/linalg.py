@@ -34,13 +34,15 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def ldl(a, floor: float = 0.0):
+def ldl(a, floor: float = 0.0, keep=None):
     """LDLᵀ of a symmetric positive (semi-)definite n×n matrix, unrolled.
 
     Args:
         a: n×n nested list (or array) of scalars; only the lower triangle is read.
         floor: pivots below ``floor`` are replaced by ``floor`` (keeps the
             factorisation and its gradient finite at singular matrices).
+        keep: optional function applied to every pivot and entry of L as it is
+            computed (e.g. the table's materialisation, so XLA computes each once).
 
     Returns:
         ``(L, d)``: unit lower-triangular L as nested lists and the pivots d.
@@ -56,14 +58,14 @@ def ldl(a, floor: float = 0.0):
             dj = dj - L[j][k] * L[j][k] * d[k]
         if floor > 0.0:
             dj = jnp.maximum(dj, floor)
-        d[j] = dj
+        d[j] = dj = dj if keep is None else keep(dj)
         inv = 1.0 / dj  # one division per pivot; XLA keeps divisions as fusion roots
         L[j][j] = 1.0
         for i in range(j + 1, n):
             v = a[i][j]
             for k in range(j):
                 v = v - L[i][k] * L[j][k] * d[k]
-            L[i][j] = v * inv
+            L[i][j] = v * inv if keep is None else keep(v * inv)
     return L, d
 
 

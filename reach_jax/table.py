@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from reach_jax import sharding
+from reach_jax import linalg, sharding
 from reach_jax.cache import cache_dir
 from reach_jax.errors import InvalidParameterError, TableError
 from reach_jax.linalg import full_precision
@@ -227,25 +227,6 @@ def _sub(a, b):
 def _cross(u, v):
     return [_sub(_mul(u[1], v[2]), _mul(u[2], v[1])), _sub(_mul(u[2], v[0]), _mul(u[0], v[2])),
             _sub(_mul(u[0], v[1]), _mul(u[1], v[0]))]  # fmt: skip
-
-
-def _ldl(a, floor: float, keep):
-    """:func:`reach_jax.linalg.ldl` with every entry of L and D computed once (:class:`_Keeper`)."""
-    n = len(a)
-    L = [[None] * n for _ in range(n)]
-    d = [None] * n
-    for j in range(n):
-        dj = a[j][j]
-        for k in range(j):
-            dj = dj - L[j][k] * L[j][k] * d[k]
-        d[j] = dj = keep(jnp.maximum(dj, floor))
-        inv = 1.0 / dj
-        for i in range(j + 1, n):
-            v = a[i][j]
-            for k in range(j):
-                v = v - L[i][k] * L[j][k] * d[k]
-            L[i][j] = keep(v * inv)
-    return L, d
 
 
 def _ldl_solve(L, d, b, keep):
@@ -453,7 +434,7 @@ class _Cell:
         for a in range(7):
             for b in range(a + 1):
                 M[a][b] = M[b][a] = keep(_add(_dot(rows[a], rows[b]), damping2 if a == b else 0.0))
-        L, d = _ldl(M, self.floor, keep)
+        L, d = linalg.ldl(M, self.floor, keep)  # floor > 0: every pivot floored, as before
         y = _ldl_solve(L, d, res, keep)
         dq = keep([_dot([y[r] for r in range(7)], [rows[r][i] for r in range(7)]) for i in range(7)])
         big = functools.reduce(jnp.maximum, [jnp.abs(x) for x in dq])
