@@ -1,0 +1,435 @@
+"""Closed-form arm IK of a spherical–revolute–spherical (S-R-S) 7-DOF arm, searched along the swivel angle.
+
+DRC-Hubo's arm (:func:`reach_jax.robot.drc_hubo`) has a spherical shoulder (joints 1–3: intersecting,
+mutually orthogonal axes), an elbow (joint 4) between two links that may be offset from its axis, and a
+spherical wrist (joints 5–7). For a palm pose (p, R) in the shoulder frame
+(docs/derivations.md#closed-form-arm-ik):
+
+1. the wrist centre is W = p − R·o₇ (o₇ the palm's offset from the wrist);
+2. the elbow angle q₄ follows from |W − o₀| alone: |o₃ + Rot(a₄, q₄)·o₄|² = |W − o₀|² is
+   P cos q₄ + Q sin q₄ = K, two roots (the elbow branches);
+3. the shoulder rotation R₁₂₃ maps the elbow-to-wrist geometry v(q₄) = o₃ + Rot(a₄, q₄)·o₄ onto
+   W − o₀; what is left is a rotation by the swivel angle ψ about that axis (the self-motion);
+4. q₁..q₃ and q₅..q₇ are Euler decompositions of R₁₂₃ and (R₁₂₃ Rot(a₄, q₄))ᵀ R about each triple's
+   axes, two branches each. The branches of one triple give the same link geometry, so the same MM.
+
+:func:`swivel_ik` searches ψ for the highest manipulability (eq. 2.1) within the joint limits: an even
+sample of ψ on both elbow branches, then a golden section around the best sample. Every answer is exact
+in the pose (no iteration onto it), and the search is global over the self-motion up to its sampling.
+Arms without this structure (the G1's, Apollo's) use the iterative :func:`reach_jax.arm.arm_ik`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from reach_jax.kinematics import arm_fk
+from reach_jax.linalg import full_precision
+from reach_jax.robot import ArmChain
+from reach_jax.validate import in_range
+
+_TWO_PI = 2.0 * np.pi
+_GR = float((np.sqrt(5.0) - 1.0) / 2.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class SwivelOptions:
+    """Static settings of :func:`swivel_ik`.
+
+    Attributes:
+        n_swivel: samples of the swivel angle over a full turn, on each elbow branch.
+        n_golden: golden-section iterations on the swivel angle within one sample either side of the best.
+        limit_penalty: the golden section maximises MM + limit_penalty · min(margin, 0) (margin: the
+            joint-limit margin in rad, < 0 outside), continuous across a limit, so it converges onto a
+            maximum that lies on a limit; the answer is the best posture evaluated that is within limits.
+        pos_tol, rot_tol: pose error (m, rad) below which the pose counts as reached (checked by FK).
+    """
+
+    n_swivel: int = 24
+    n_golden: int = 8
+    limit_penalty: float = 1.0
+    pos_tol: float = 1e-4
+    rot_tol: float = 1e-3
+
+    def __post_init__(self):
+        r = functools.partial(in_range, "SwivelOptions")
+        r("n_swivel", self.n_swivel, 2, integer=True)
+        r("n_golden", self.n_golden, 0, integer=True)
+        for name in ("limit_penalty", "pos_tol", "rot_tol"):
+            r(name, getattr(self, name), 0.0, low_open=True)
+
+
+def _orthogonal(u: np.ndarray) -> bool:
+    u = u / np.linalg.norm(u, axis=1, keepdims=True)
+    return max(abs(u[0] @ u[1]), abs(u[1] @ u[2]), abs(u[0] @ u[2])) < 1e-9
+
+
+def is_srs(arm: ArmChain) -> bool:
+    """Whether ``arm`` (concrete leaves) is S-R-S: joints 1–3 and 5–7 each intersecting with orthogonal axes.
+
+    Raises ``TypeError`` for traced leaves (the structure is decided while tracing): see
+    :func:`structure_of`.
+    """
+    axes = np.asarray(arm.axes, np.float64)
+    off = np.asarray(arm.offsets, np.float64)
+    return bool(
+        _orthogonal(axes[0:3])
+        and _orthogonal(axes[4:7])
+        and np.all(np.abs(off[1:3]) < 1e-12)
+        and np.all(np.abs(off[5:7]) < 1e-12)
+    )
+
+
+def structure_of(arm: ArmChain) -> bool | None:
+    """:func:`is_srs` where the leaves are concrete, ``None`` where they are traced (unknown)."""
+    try:
+        return is_srs(arm)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return None
+
+
+# ----------------------------------------------------------------------------- scalar lanes
+#
+# Vectors are tuples of three scalars and matrices tuples of three rows, every operation elementwise: under
+# ``vmap`` each scalar becomes one array over the batch (structure of arrays), which XLA fuses into a few
+# loops. With (3,)- and (3, 3)-shaped arrays instead, the same code ran 3× slower on the CPU (many tiny
+# reductions and batched dots) and compiled slower.
+
+
+def _vec(x):
+    return (x[0], x[1], x[2])
+
+
+def _mat(R):
+    return tuple(_vec(R[i]) for i in range(3))
+
+
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _scale(s, a):
+    return (s * a[0], s * a[1], s * a[2])
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _mv(A, v):
+    return tuple(_dot(A[i], v) for i in range(3))
+
+
+def _T(A):
+    return tuple(tuple(A[j][i] for j in range(3)) for i in range(3))
+
+
+def _mm(A, B):
+    Bt = _T(B)
+    return tuple(tuple(_dot(A[i], Bt[j]) for j in range(3)) for i in range(3))
+
+
+def _unit(v):
+    inv = 1.0 / jnp.sqrt(_dot(v, v))
+    return _scale(inv, v)
+
+
+def _rot(k, q):
+    """Rotation by ``q`` rad about the unit axis ``k`` (Rodrigues: c I + s [k]× + (1 − c) k kᵀ)."""
+    c, s = jnp.cos(q), jnp.sin(q)
+    C = 1.0 - c
+    K = ((0.0, -k[2], k[1]), (k[2], 0.0, -k[0]), (-k[1], k[0], 0.0))
+    return tuple(tuple((c if i == j else 0.0) + s * K[i][j] + C * k[i] * k[j] for j in range(3)) for i in range(3))
+
+
+def _frame(x):
+    """Columns (x̂, n̂, x̂ × n̂) of an orthonormal frame; n̂ from the basis axis least along x̂."""
+    xh = _unit(x)
+    ax = [jnp.abs(c) for c in xh]
+    p0 = (ax[0] <= ax[1]) & (ax[0] <= ax[2])
+    p1 = ~p0 & (ax[1] <= ax[2])
+    p2 = ~p0 & ~p1
+    r = tuple(jnp.where(p, 1.0, 0.0).astype(ax[0].dtype) for p in (p0, p1, p2))
+    n = _unit(_sub(r, _scale(_dot(r, xh), xh)))
+    return xh, n, _cross(xh, n)
+
+
+def _turn(k, c, s, v):
+    """Rot(k, θ) v for the unit axis ``k`` from c = cos θ, s = sin θ (Rodrigues, no trigonometry)."""
+    return _add(_add(_scale(c, v), _scale(s, _cross(k, v))), _scale((1.0 - c) * _dot(k, v), k))
+
+
+def _about(k, u, t):
+    """(Y, X) with atan2(Y, X) the angle about the unit axis ``k`` that turns ``u`` towards ``t``
+    (Paden–Kahan subproblem 1)."""
+    return _dot(k, _cross(u, t)), _dot(u, t) - _dot(k, u) * _dot(k, t)
+
+
+def _cs(yx):
+    """(cos, sin) of atan2(Y, X) without trigonometry."""
+    y, x = yx
+    r = jnp.sqrt(x * x + y * y)
+    ok = r > 0
+    r = jnp.where(ok, r, 1.0)
+    return jnp.where(ok, x / r, 1.0), jnp.where(ok, y / r, 0.0)
+
+
+def _euler(R, a1, a2, a3):
+    """R = Rot(a₁, q₁) Rot(a₂, q₂) Rot(a₃, q₃) for unit, mutually orthogonal axes, lanes: both branches
+    ((q₁, q₂, q₃), (q₁ + π, π − q₂, q₃ + π)) and (cos q₁, sin q₁) of the first.
+
+    a₁ᵀ R a₃ = σ sin q₂ (σ = a₁·(a₂ × a₃) = ±1, cos q₂ ≥ 0 on the first branch); q₁ turns Rot(a₂, q₂) a₃
+    onto R a₃ about a₁, −q₃ turns Rot(a₂, −q₂) a₁ onto Rᵀ a₁ about a₃. The second branch gives the same
+    rotation: Rot(a₁, π) Rot(a₂, π − q₂) Rot(a₃, π) = Rot(a₂, q₂) when a₁ ⊥ a₂ ⊥ a₃."""
+    sigma = _dot(a1, _cross(a2, a3))
+    s2 = jnp.clip(sigma * _dot(a1, _mv(R, a3)), -1.0, 1.0)
+    c2 = jnp.sqrt(jnp.maximum(1.0 - s2 * s2, 0.0))
+    q2 = jnp.arctan2(s2, c2)
+    y1, x1 = _about(a1, _turn(a2, c2, s2, a3), _mv(R, a3))
+    y3, x3 = _about(a3, _turn(a2, c2, -s2, a1), _mv(_T(R), a1))
+    q1, q3 = jnp.arctan2(y1, x1), -jnp.arctan2(y3, x3)
+    return ((q1, q2, q3), (q1 + jnp.pi, jnp.pi - q2, q3 + jnp.pi)), _cs((y1, x1)), _cs((-y3, x3))
+
+
+def euler_branches(R: jax.Array, a1: jax.Array, a2: jax.Array, a3: jax.Array) -> jax.Array:
+    """(2, 3) angles (q₁, q₂, q₃) with Rot(a₁, q₁) Rot(a₂, q₂) Rot(a₃, q₃) = ``R`` (3, 3), for unit,
+    mutually orthogonal axes (3,): a₁ᵀ R a₃ = σ sin q₂ (σ = a₁·(a₂ × a₃) = ±1), so q₂ or π − q₂; q₁ turns
+    Rot(a₂, q₂) a₃ onto R a₃ about a₁, and −q₃ turns Rot(a₂, −q₂) a₁ onto Rᵀ a₁ about a₃."""
+    (b0, b1), _, _ = _euler(_mat(R), _vec(a1), _vec(a2), _vec(a3))
+    return jnp.stack([jnp.stack(b0), jnp.stack(b1)])
+
+
+def _wrap(v, lo, hi):
+    """``v`` shifted by a multiple of 2π to the copy nearest to [lo, hi] (a revolute joint)."""
+    w = lo + jnp.mod(v - lo, _TWO_PI)  # in [lo, lo + 2π)
+    return jnp.where(w - hi > lo + _TWO_PI - w, w - _TWO_PI, w)
+
+
+class _Arm:
+    """The arm's numbers as lanes: unit axes, offsets and limits (scalars, traced or not)."""
+
+    def __init__(self, arm: ArmChain, dtype):
+        axes = jnp.asarray(arm.axes, dtype)
+        self.axes = [_unit(_vec(axes[i])) for i in range(7)]
+        off = jnp.asarray(arm.offsets, dtype)
+        self.off = [_vec(off[i]) for i in range(8)]
+        lo, hi = jnp.asarray(arm.q_min, dtype), jnp.asarray(arm.q_max, dtype)
+        self.lo, self.hi = [lo[i] for i in range(7)], [hi[i] for i in range(7)]
+
+
+def _elbow(d2, A: _Arm):
+    """The two elbow angles q₄ at which the wrist centre is √d2 m from joint 1, and whether it is reachable."""
+    a, o3, o4 = A.axes[3], A.off[3], A.off[4]
+    c = _dot(a, o3) * _dot(a, o4)
+    p = _dot(o3, o4) - c
+    q = _dot(o3, _cross(a, o4))
+    k = 0.5 * (d2 - _dot(o3, o3) - _dot(o4, o4)) - c
+    rho = jnp.sqrt(p * p + q * q)
+    ratio = k / rho
+    phi = jnp.arctan2(q, p)
+    half = jnp.arccos(jnp.clip(ratio, -1.0, 1.0))
+    return (phi - half, phi + half), jnp.abs(ratio) <= 1.0 + 1e-7
+
+
+def elbow_angles(d2: jax.Array, arm: ArmChain) -> tuple[jax.Array, jax.Array]:
+    """The two elbow angles q₄ (2,) rad at which the wrist centre is ``√d2`` m from joint 1, and
+    whether that distance is reachable: P cos q₄ + Q sin q₄ = K (|K| ≤ ρ = √(P² + Q²); the nearest angles
+    otherwise), from |o₃ + Rot(a₄, q₄) o₄|² = d2 (docs/derivations.md#closed-form-arm-ik)."""
+    (a, b), ok = _elbow(d2, _Arm(arm, jnp.result_type(d2, float)))
+    return jnp.stack([a, b]), ok
+
+
+def _geometry(R_t, w, psi, q4, A: _Arm):
+    """At (``psi``, ``q4``): the four postures (4 × 7 lanes, unwrapped), and what MM needs: R₁₂₃,
+    Rot(a₄, q₄), (cos, sin) of q₁ and q₅ of the first posture."""
+    R4 = _rot(A.axes[3], q4)
+    v = _add(A.off[3], _mv(R4, A.off[4]))
+    # R₁₂₃ v̂ = ŵ: R₁₂₃ = F(w) R_x(ψ) F(v)ᵀ, a turn ψ about the shoulder–wrist axis (F's first column)
+    xw, nw, tw = _frame(w)
+    c, s = jnp.cos(psi), jnp.sin(psi)
+    G = (xw, _add(_scale(c, nw), _scale(s, tw)), _sub(_scale(c, tw), _scale(s, nw)))  # columns of F(w) R_x(ψ)
+    H = _frame(v)
+    R123 = tuple(tuple(G[0][i] * H[0][j] + G[1][i] * H[1][j] + G[2][i] * H[2][j] for j in range(3)) for i in range(3))
+    sh, cs1, _ = _euler(R123, A.axes[0], A.axes[1], A.axes[2])
+    wr, cs5, _ = _euler(_mm(_T(_mm(R123, R4)), R_t), A.axes[4], A.axes[5], A.axes[6])
+    qs = [list(sh[i]) + [q4] + list(wr[j]) for i in range(2) for j in range(2)]
+    return qs, (R123, R4, cs1, cs5)
+
+
+@full_precision
+def swivel_postures(p_target: jax.Array, R_target: jax.Array, psi: jax.Array, q4: jax.Array, arm: ArmChain):
+    """The four postures (4, 7) rad of the palm pose at swivel angle ``psi`` and elbow angle ``q4``.
+
+    Rows: (shoulder branch, wrist branch) = (0, 0), (0, 1), (1, 0), (1, 1), each joint wrapped to the
+    copy nearest its limits. ``p_target`` (3,) m and ``R_target`` (3, 3) in the shoulder frame; ψ = 0
+    is a fixed but arbitrary origin of the self-motion (:func:`_frame`).
+    """
+    A = _Arm(arm, p_target.dtype)
+    p_t, R_t = _vec(p_target), _mat(R_target)
+    w = _sub(_sub(p_t, _mv(R_t, A.off[7])), A.off[0])
+    qs, _ = _geometry(R_t, w, psi, q4, A)
+    return jnp.stack([jnp.stack([_wrap(q[i], A.lo[i], A.hi[i]) for i in range(7)]) for q in qs])
+
+
+def _det3(a, b, c):
+    return _dot(a, _cross(b, c))
+
+
+def _srs_mm(R123, R4, cs1, cs5, R_t, w, A: _Arm):
+    """√det(J Jᵀ) (eq. 2.1) of an S-R-S arm in closed form (see :func:`srs_manipulability`), lanes;
+    ``cs1``, ``cs5``: (cos, sin) of q₁ and q₅."""
+    ax = A.axes
+    R1234 = _mm(R123, R4)
+    z = [ax[0], _turn(ax[0], *cs1, ax[1]), _mv(R123, ax[2]), _mv(R123, ax[3]), _mv(R1234, ax[4]),
+         _mv(R1234, _turn(ax[4], *cs5, ax[5])), _mv(R_t, ax[6])]  # fmt: skip
+    elbow = _mv(R123, A.off[3])  # joint 4 relative to joint 1
+    a = [_cross(z[0], w), _cross(z[1], w), _cross(z[2], w), _cross(z[3], _sub(w, elbow))]
+    m = [_det3(a[1], a[2], a[3]), _det3(a[0], a[2], a[3]), _det3(a[0], a[1], a[3]), _det3(a[0], a[1], a[2])]
+    beta = _add(_add(_scale(-m[0], z[0]), _scale(m[1], z[1])), _add(_scale(-m[2], z[2]), _scale(m[3], z[3])))
+    det_c = _det3(z[4], z[5], z[6])
+    det = det_c * det_c * (m[0] * m[0] + m[1] * m[1] + m[2] * m[2] + m[3] * m[3]) + (
+        _dot(beta, _cross(z[5], z[6])) ** 2 + _dot(beta, _cross(z[4], z[6])) ** 2 + _dot(beta, _cross(z[4], z[5])) ** 2
+    )
+    return jnp.sqrt(jnp.maximum(det, 0.0))
+
+
+@full_precision
+def srs_manipulability(q: jax.Array, arm: ArmChain) -> jax.Array:
+    """√det(J Jᵀ) (eq. 2.1) of an S-R-S arm at joints ``q`` (7,) rad, in closed form.
+
+    det(J Jᵀ) does not change when the palm's Jacobian is taken at another point of the hand
+    (J' = [[I, −[r]×], [0, I]] J, a unit determinant) or in another frame, so take it at the wrist
+    centre w (relative to joint 1), where joints 5–7 move nothing: J = [[A, 0], [B, C]] with
+    A = [zᵢ × (w − pᵢ)], B = [zᵢ] (i = 1..4), C = [z₅ z₆ z₇]. By Cauchy–Binet det(J Jᵀ) is the sum of
+    the squares of its seven 6 × 6 minors: dropping joint i ≤ 4 leaves mᵢ det C (mᵢ the 3 × 3 minor
+    of A without column i); dropping a wrist joint leaves β · (z_k × z_l) with β = Σᵢ (−1)ⁱ mᵢ zᵢ
+    (Laplace along the first three rows) (docs/derivations.md#closed-form-arm-ik).
+    """
+    A = _Arm(arm, q.dtype)
+    R = [_rot(A.axes[i], q[i]) for i in range(7)]
+    R123 = _mm(_mm(R[0], R[1]), R[2])
+    R_t = functools.reduce(_mm, R[3:], R123)
+    w = _add(_mv(R123, A.off[3]), _mv(_mm(R123, R[3]), A.off[4]))
+    cs = [(jnp.cos(q[i]), jnp.sin(q[i])) for i in (0, 4)]
+    return _srs_mm(R123, R[3], cs[0], cs[1], R_t, w, A)
+
+
+@full_precision
+def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: SwivelOptions = SwivelOptions()):
+    """The posture of highest MM (eq. 2.1) within the joint limits that puts the palm at
+    (``p_target`` (3,) m, ``R_target`` (3, 3)) in the shoulder frame, for an S-R-S arm (:func:`is_srs`).
+
+    One loop of ``n_swivel + 1 + n_golden`` iterations, each evaluating two swivel angles (one compiled
+    copy of the kinematics): the even sample of ψ on both elbow branches, then the two first points of a
+    golden section within one sample either side of the best sample (on its elbow branch), then one new
+    point per iteration. The answer is the best posture evaluated within the limits.
+
+    Returns ``(q (7,), reached (bool), mm (scalar), err (6,))`` like :func:`reach_jax.arm.arm_ik`:
+    ``reached`` when q is within the limits and the pose within ``pos_tol``/``rot_tol`` by forward
+    kinematics (:func:`reach_jax.kinematics.arm_fk`); otherwise q is the best posture found (the least
+    limit violation).
+    """
+    dtype = p_target.dtype
+    A = _Arm(arm, dtype)
+    p_t, R_t = _vec(p_target), _mat(R_target)
+    w = _sub(_sub(p_t, _mv(R_t, A.off[7])), A.off[0])
+    (e0, e1), dist_ok = _elbow(_dot(w, w), A)
+    q4s = jnp.stack([e0, e1])
+    n, pen = options.n_swivel, options.limit_penalty
+    h = _TWO_PI / n
+
+    def evaluate(psi, q4):
+        """(mm, margin, q (7,)) at one swivel angle: the branch with the widest limit margin."""
+        raw, geo = _geometry(R_t, w, psi, q4, A)
+        best_q, best_m = None, None
+        for qr in raw:
+            qw = [_wrap(qr[i], A.lo[i], A.hi[i]) for i in range(7)]
+            m = functools.reduce(jnp.minimum, [jnp.minimum(qw[i] - A.lo[i], A.hi[i] - qw[i]) for i in range(7)])
+            if best_q is None:
+                best_q, best_m = qw, m
+            else:
+                better = m > best_m
+                best_q = [jnp.where(better, x, y) for x, y in zip(qw, best_q)]
+                best_m = jnp.maximum(m, best_m)
+        mm = _srs_mm(*geo, R_t, w, A)
+        return mm, best_m, jnp.stack(best_q)
+
+    def where(c, a, b):
+        return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
+
+    zero = jnp.zeros((), dtype)
+    # state: best feasible (mm, margin, q); best merit sample (merit, psi, elbow); golden bracket and points
+    init = dict(
+        best=(jnp.asarray(-1.0, dtype), jnp.asarray(-jnp.inf, dtype), jnp.zeros(7, dtype)),
+        fallback=(jnp.asarray(-jnp.inf, dtype), jnp.zeros(7, dtype)),
+        seed=(jnp.asarray(-jnp.inf, dtype), zero, jnp.asarray(0)),
+        lo=zero, hi=zero, x=jnp.zeros(2, dtype), f=jnp.zeros(2, dtype),
+    )
+
+    def body(t, s):
+        grid = t < n
+        first = t == n
+        e = s["seed"][2]
+        q4 = q4s[e]
+        lo, hi = s["lo"], s["hi"]
+        # the golden step after t = n: keep the side of the better point, place one new point
+        left = s["f"][0] >= s["f"][1]
+        glo, ghi = jnp.where(left, lo, s["x"][0]), jnp.where(left, s["x"][1], hi)
+        xn = jnp.where(left, ghi - _GR * (ghi - glo), glo + _GR * (ghi - glo))
+        c = s["seed"][1]
+        b_lo, b_hi = c - h, c + h
+        psi_grid = t.astype(dtype) * h
+        psis = jnp.where(grid, jnp.stack([psi_grid, psi_grid]),
+                         jnp.where(first, jnp.stack([b_hi - _GR * 2 * h, b_lo + _GR * 2 * h]), jnp.stack([xn, xn])))
+        elbows = jnp.where(grid, jnp.stack([q4s[0], q4s[1]]), jnp.stack([q4, q4]))
+        mm, m, q = jax.vmap(evaluate)(psis, elbows)
+        merit = mm + pen * jnp.minimum(m, 0.0)
+        # the best feasible posture; the least violation where none is
+        best = s["best"]
+        for k in range(2):
+            best = where((m[k] >= 0) & (mm[k] > best[0]), (mm[k], m[k], q[k]), best)
+        fb = s["fallback"]
+        for k in range(2):
+            fb = where(m[k] > fb[0], (m[k], q[k]), fb)
+        # the golden section's seed: the best grid sample (feasible first, then by merit)
+        key = jnp.where(m >= 0, mm + 1e3, merit)
+        k = jnp.argmax(key)
+        seed = where(grid & (key[k] > s["seed"][0]), (key[k], psis[k], jnp.asarray(k)), s["seed"])
+        f_new = jnp.where(first, merit, jnp.where(left, jnp.stack([merit[0], s["f"][0]]), jnp.stack([s["f"][1], merit[0]])))
+        x_new = jnp.where(first, psis, jnp.where(left, jnp.stack([xn, s["x"][0]]), jnp.stack([s["x"][1], xn])))
+        return dict(
+            best=best, fallback=fb, seed=seed,
+            lo=jnp.where(first, b_lo, jnp.where(grid, lo, glo)),
+            hi=jnp.where(first, b_hi, jnp.where(grid, hi, ghi)),
+            x=jnp.where(grid, s["x"], x_new), f=jnp.where(grid, s["f"], f_new),
+        )  # fmt: skip
+
+    s = lax.fori_loop(0, n + 1 + options.n_golden, body, init)
+    mm, margin, q = s["best"]
+    found = margin >= 0
+    q = jnp.where(found, q, s["fallback"][1])
+    arm = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), arm)
+    p, R = arm_fk(q, arm)
+    e_rot = 0.5 * jnp.sum(jnp.cross(R.T, R_target.T), axis=0)
+    err = jnp.concatenate([p_target - p, e_rot])
+    reached = (
+        dist_ok
+        & found
+        & (jnp.linalg.norm(err[:3]) <= options.pos_tol)
+        & (jnp.linalg.norm(err[3:]) <= options.rot_tol)
+    )
+    return q, reached, jnp.where(found & dist_ok, mm, 0.0), err
