@@ -23,7 +23,12 @@ from reach_jax.kinematics import arm_fk, arm_jacobian, rot_x, rot_y
 from reach_jax.linalg import full_precision
 from reach_jax.manipulability import log_manipulability_reg, manipulability_from_jacobian
 from reach_jax.robot import ArmChain
+from reach_jax.errors import UnknownNameError
+from reach_jax.swivel import SwivelOptions, structure_of, swivel_ik
 from reach_jax.validate import in_range
+
+
+METHODS = ("auto", "swivel", "dls")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +45,13 @@ class ArmIKOptions:
         pos_tol: position error (m) below which the pose counts as reached.
         rot_tol: orientation error (rad) below which the pose counts as reached.
         ascend: climb log-manipulability along the self-motion (off: plain DLS).
+        method: how the full posture's arm stage solves: "swivel" (the closed form of an S-R-S arm
+            searched along the swivel angle, :func:`reach_jax.swivel.swivel_ik`; DRC-Hubo's arm), "dls"
+            (this iteration from the table's posture, any 7-DOF arm), or "auto" (default): "swivel" where
+            the arm is S-R-S. "auto" is decided while tracing, from the arm's numbers: a robot passed as a
+            traced argument of a user's ``jax.jit`` leaves it undecided, and "dls" runs (pass "swivel").
+        n_swivel, n_golden: the swivel search's samples and golden-section steps
+            (:class:`reach_jax.swivel.SwivelOptions`).
     """
 
     n_iter: int = 30
@@ -50,9 +62,16 @@ class ArmIKOptions:
     pos_tol: float = 1e-4
     rot_tol: float = 1e-3
     ascend: bool = True
+    method: str = "auto"
+    n_swivel: int = 24
+    n_golden: int = 8
 
     def __post_init__(self):
+        if self.method not in METHODS:
+            raise UnknownNameError(f"ArmIKOptions.method: {self.method!r} is not one of {METHODS}")
         r = functools.partial(in_range, "ArmIKOptions")
+        r("n_swivel", self.n_swivel, 2, integer=True)
+        r("n_golden", self.n_golden, 0, integer=True)
         r("n_iter", self.n_iter, 0, integer=True)
         r("n_polish", self.n_polish, 0, integer=True)
         r("damping", self.damping, 0.0)
@@ -162,3 +181,26 @@ def best_of_seeds(p_target, R_target, seeds, arm, options: ArmIKOptions = ArmIKO
     score = jnp.where(ok, mms, -1.0 - err_norm)
     i = jnp.argmax(score)
     return qs[i], ok[i], mms[i], errs[i]
+
+
+def resolve_method(options: ArmIKOptions, arm: ArmChain) -> ArmIKOptions:
+    """``options`` with method "auto" decided for ``arm`` where its numbers are known ("swivel" for an
+    S-R-S arm, else "dls"); unchanged where they are traced or the method is already explicit."""
+    if options.method != "auto":
+        return options
+    srs = structure_of(arm)
+    return options if srs is None else dataclasses.replace(options, method="swivel" if srs else "dls")
+
+
+@full_precision
+def solve_arm(p_target, R_target, seeds, arm: ArmChain, options: ArmIKOptions = ArmIKOptions()):
+    """The arm stage of a full posture: the palm at (``p_target`` (3,) m, ``R_target`` (3, 3)) in the
+    shoulder frame with the highest MM found, by ``options.method`` (:class:`ArmIKOptions`).
+
+    ``seeds``: a function returning the (S, 7) starts of the "dls" iteration (only called for it).
+    Returns ``(q (7,), reached, mm, err (6,))`` like :func:`arm_ik`.
+    """
+    if resolve_method(options, arm).method == "swivel":
+        o = SwivelOptions(options.n_swivel, options.n_golden, pos_tol=options.pos_tol, rot_tol=options.rot_tol)
+        return swivel_ik(p_target, R_target, arm, o)
+    return best_of_seeds(p_target, R_target, seeds(), arm, options)

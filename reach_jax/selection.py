@@ -18,7 +18,7 @@ import numpy as np
 
 from reach_jax import sharding
 from reach_jax import validate as V
-from reach_jax.arm import ArmIKOptions, best_of_seeds, reach_rotation, seed_configs
+from reach_jax.arm import ArmIKOptions, reach_rotation, resolve_method, seed_configs, solve_arm
 from reach_jax.errors import ShapeError, UnknownNameError
 from reach_jax.implicit import attach
 from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
@@ -202,9 +202,8 @@ def _arm(target, theta, rpy, l0, table: ReachTable, robot: HumanoidModel, hand: 
     dist = jnp.linalg.norm(T_local)
     u = T_local / jnp.where(dist > 0, dist, 1.0)
     R_target = reach_rotation(u) @ rot_xyz(rpy)
-    seeds = seed_configs(nearest_q(table, rpy, l0), u)
     arm = jax.tree_util.tree_map(lambda x: jnp.asarray(x, theta.dtype), robot.arm_for(hand))
-    q, reached, mm, err = best_of_seeds(T_local, R_target, seeds, arm, ik)
+    q, reached, mm, err = solve_arm(T_local, R_target, lambda: seed_configs(nearest_q(table, rpy, l0), u), arm, ik)
     return q, reached, mm, jnp.linalg.norm(err[:3])
 
 
@@ -692,7 +691,7 @@ def select_postures(
     rpy = _orientation(orientation, n, table)
     to = functools.partial(V.to_jax, dtype=dtype)
     args = [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))]
-    options, ik_options = options or SolverOptions(), ik_options or ArmIKOptions()
+    options, ik_options = options or SolverOptions(), resolve_method(ik_options or ArmIKOptions(), base.arm)
     if host_fallback() and not V.traced(args, robot, table):  # retries for the unsettled lanes only
         sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices)
         return _finish(sol, invalid)
@@ -741,7 +740,7 @@ def select_postures_two_hands(
     to = functools.partial(V.to_jax, dtype=dtype)
     return _select_two_batch(
         to(np.stack([tr, tl], axis=1)), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n)), robot, tables,
-        options or SolverOptions(), ik_options or ArmIKOptions(), float(mm_rtol),
+        options or SolverOptions(), resolve_method(ik_options or ArmIKOptions(), base.arm), float(mm_rtol),
     )  # fmt: skip
 
 

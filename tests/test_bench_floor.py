@@ -299,7 +299,7 @@ def test_full_posture_is_counted(robot):
     r, tab = robot.astype(_F32), _shape_only_table(robot)
     args = (jnp.tile(_lane()[0], (n, 1)), jnp.full(n, 0.04, _F32), jnp.zeros((n, 3), _F32),
             jnp.zeros((n, 3), _F32), jnp.ones((n, 3), _F32), jnp.zeros(n, _F32), r, tab)  # fmt: skip
-    static = dict(hand="right", options=SolverOptions(), ik_options=ArmIKOptions(), mm_rtol=MM_RTOL)
+    static = dict(hand="right", options=SolverOptions(), ik_options=ArmIKOptions(method="dls"), mm_rtol=MM_RTOL)
     c = count_ops(_select_batch, *args, **static)
     assert c.unknown == {} and not c.while_trip_unknown
     assert c.per_lane(n)["flops"] > 10 * _solve_count(robot, 12, starts=2).flops  # the arm IK dominates

@@ -196,9 +196,10 @@ def test_select_postures_recall_002(robot, recall_set, oracle, selected):
 
 @pytest.mark.xfail(
     strict=False,
-    reason="KNOWN LIMITATION: recall 0.976 (289/296) at mm_des 0.04; misses 3 UNREACHABLE, 2 ARM_IK_FAILED, "
-    "2 MAX_ITER: the arm IK's best MM at the band's far end falls short where the optimiser's self-motion or "
-    "pelvis posture meets it",
+    reason="KNOWN LIMITATION: recall 0.986 (292/296) at mm_des 0.04 with the closed-form arm (0.976 with the "
+    "iterative one); misses 3 UNREACHABLE, 1 MAX_ITER: far targets where the arm keeps MM 0.04 beyond the band's "
+    "far end (the table's distance for a hand straight below the shoulder) but the pelvis cannot bring the "
+    "shoulder within it",
 )
 @pytest.mark.slow
 def test_select_postures_recall_004(robot, recall_set, oracle, selected):

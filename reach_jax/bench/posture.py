@@ -282,7 +282,7 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
     equality (``reach="paper"``), each with its valid share and the median pelvis displacement
     Σ θ_i² of its valid lanes (unit weights, Θ0 = 0).
     """
-    from reach_jax.arm import ArmIKOptions
+    from reach_jax.arm import ArmIKOptions, resolve_method
     from reach_jax.selection import select_postures
     from reach_jax.table import reach_table
 
@@ -293,7 +293,8 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
     T_all, _ = reachable_targets(robot, max(batches), seed=1)
     rows, last = [], None
     for reach in ("band", "paper"):
-        static = dict(hand="right", options=SolverOptions(), ik_options=ArmIKOptions(), mm_rtol=MM_RTOL, reach=reach)
+        ik = resolve_method(ArmIKOptions(), robot.arm)  # what select_postures runs: "swivel" on DRC-Hubo
+        static = dict(hand="right", options=SolverOptions(), ik_options=ik, mm_rtol=MM_RTOL, reach=reach)
         for n in batches:
             fargs = (jnp.asarray(T_all[:n], dt), jnp.full((n,), 0.04, dt), jnp.zeros((n, 3), dt),
                      jnp.zeros((n, 3), dt), jnp.ones((n, 3), dt), jnp.zeros(n, dt), r, tab)  # fmt: skip
