@@ -132,23 +132,28 @@ def test_monotone_and_within_limits(robot, query, default_motion):
 
 
 def test_speed_limits_and_stretching(robot, query, default_motion):
-    """Peak speed ≤ limit at every sample; T = max(T_req, T_needed); stretched iff T_needed > T_req."""
+    """Peak speed ≤ limit at every sample; T = max(T_req, T_needed); stretched iff T_needed > T_req.
+
+    The requested time is the median of the lanes' needed times, so that the query has lanes of both kinds
+    whatever postures the selection chose."""
     _, _, sol = query
-    opt = M.MotionOptions()
-    x, xd = _x(default_motion)
-    limits = opt.speed_limits()
     ok = _ok(sol)
-    need = _needed_duration(x[:, 0], x[:, -1], opt)
-    stretched = np.asarray(default_motion.stretched)
+    x0, _ = _x(default_motion)
+    need = _needed_duration(x0[:, 0], x0[:, -1], M.MotionOptions())
+    opt = M.MotionOptions(duration=float(np.median(need[ok])))
+    motion = M.reaching_motions(sol, robot=robot, options=opt)
+    x, xd = _x(motion)
+    limits = opt.speed_limits()
+    stretched = np.asarray(motion.stretched)
     for i in ok:
         assert np.all(np.abs(xd[i]) <= limits * (1 + _SPEED_RTOL)), i
-        np.testing.assert_allclose(float(default_motion.duration[i]), max(opt.duration, need[i]), rtol=1e-13)
+        np.testing.assert_allclose(float(motion.duration[i]), max(opt.duration, need[i]), rtol=1e-13)
         assert bool(stretched[i]) == bool(need[i] > opt.duration), i
         # The sinusoid's peak rate π|Δ|/(2T) is reached at mid-motion (sample 25 of 51).
         delta = x[i, -1] - x[i, 0]
         np.testing.assert_allclose(
             np.max(np.abs(xd[i]), axis=0),
-            0.5 * math.pi * np.abs(delta) / float(default_motion.duration[i]),
+            0.5 * math.pi * np.abs(delta) / float(motion.duration[i]),
             rtol=1e-12,
             atol=1e-15,
         )
