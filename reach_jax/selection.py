@@ -271,8 +271,10 @@ def _select_passes(
     rpy = jnp.where(finite, orientation, 0.0)
     tgt = jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype))
 
+    d_near = _nearest_distance(tgt, robot, hand) if reach == "band" else None
+
     def one_pass(ask, frac):
-        l0, mm_ok = _shoulder_distance(table, ask, rpy, tgt, theta0, robot, hand, reach, frac)
+        l0, mm_ok = _shoulder_distance(table, ask, rpy, tgt, theta0, robot, hand, reach, frac, d_near)
         red = solve_pelvis_one(jnp.where(finite, target, jnp.nan), l0, theta0, weights, robot, hand, options, payload)
         theta_safe = jnp.where(jnp.isfinite(red.theta), red.theta, 0.0)
         q, reached, mm, perr = _arm(tgt, theta_safe, rpy, l0, table, robot, hand, ik_options)
@@ -324,20 +326,51 @@ def _select_passes(
 REACH = ("band", "paper")
 
 
-_RETRY = (0.1, 0.35, 1.0)  # retries: fractions of the way from the first choice of l0 to the band's middle
+_RETRY = (0.1, 0.35, 1.0)  # retries: fractions of the way from the first choice of l0 to the retry target
+_NEAR_GRID = 17  # pitch × yaw nodes of the nearest-distance search
+_NEAR_SLACK = 0.003  # m beyond the nearest distance: within the feasible set, not at its degenerate minimum
 
 
-def _shoulder_distance(table, mm_des, rpy, target, theta0, robot, hand, reach: str, frac=0.0):
+def _shoulder_distance(table, mm_des, rpy, target, theta0, robot, hand, reach: str, frac=0.0, d_near=None):
     """(l0, ok): the distance the pelvis solve puts the shoulder at (``select_posture``'s ``reach``).
 
     ``frac`` ∈ [0, 1] ("band" only): that fraction of the way from the first choice (the standing distance
-    clipped to the band) to the band's middle, for a retry.
+    clipped to the band) to the retry target, for a retry. The target is the band's middle, or, where the
+    pelvis cannot bring the shoulder that close, ``d_near`` (the nearest distance it reaches,
+    :func:`_nearest_distance`) plus ``_NEAR_SLACK``, within the band.
     """
     if reach == "paper":
         return lookup_l0(table, mm_des, rpy)
     l_lo, l_hi, ok = lookup_band(table, mm_des, rpy)
     first = _standing_in_band(l_lo, l_hi, target, theta0, robot, hand)
-    return first + frac * (0.5 * (l_lo + l_hi) - first), ok
+    goal = 0.5 * (l_lo + l_hi)
+    if d_near is not None:
+        goal = jnp.maximum(goal, jnp.minimum(d_near + _NEAR_SLACK, l_hi))
+    return first + frac * (goal - first), ok
+
+
+@full_precision
+def _nearest_distance(target, robot: HumanoidModel, hand: str, n: int = _NEAR_GRID):
+    """The least shoulder-to-target distance (m) over pitch × yaw within the bounds, the height at each node in
+    closed form (θ1 = T_z − P_z(θ1 = 0), clipped to its bounds; eq. 2.6): an n × n grid over the bounds, then
+    an n × n grid one coarse step either side of its best node. A distance the pelvis reaches exactly (at the
+    best node), a little above the least over the whole box."""
+    lo, hi = robot.theta_min, robot.theta_max
+
+    def best(p_lo, p_hi, y_lo, y_hi):
+        t2, t3 = jnp.meshgrid(jnp.linspace(p_lo, p_hi, n), jnp.linspace(y_lo, y_hi, n), indexing="ij")
+        zero = jnp.zeros_like(t2)
+        p0 = shoulder_position(jnp.stack([zero, t2, t3], axis=-1), robot, hand)  # (n, n, 3) at θ1 = 0
+        t1 = jnp.clip(target[2] - p0[..., 2], lo[0], hi[0])
+        d2 = (target[0] - p0[..., 0]) ** 2 + (target[1] - p0[..., 1]) ** 2 + (target[2] - p0[..., 2] - t1) ** 2
+        k = jnp.argmin(d2)
+        return jnp.sqrt(d2.ravel()[k]), t2.ravel()[k], t3.ravel()[k]
+
+    _, p, y = best(lo[1], hi[1], lo[2], hi[2])
+    hp, hy = (hi[1] - lo[1]) / (n - 1), (hi[2] - lo[2]) / (n - 1)
+    d, _, _ = best(jnp.maximum(p - hp, lo[1]), jnp.minimum(p + hp, hi[1]), jnp.maximum(y - hy, lo[2]),
+                   jnp.minimum(y + hy, hi[2]))  # fmt: skip
+    return d
 
 
 def _standing_in_band(l_lo, l_hi, target, theta0, robot, hand):

@@ -126,3 +126,25 @@ def test_paper_reach_keeps_the_equality_at_the_far_end(robot, small_table):
     np.testing.assert_allclose(np.asarray(paper.l0), l_hi, rtol=0, atol=1e-12)
     with pytest.raises(rj.UnknownNameError, match="reach"):
         rj.select_postures(T, MM, robot=robot, table=small_table, reach="equality")
+
+
+def test_nearest_distance_matches_a_multistart_optimiser(robot):
+    """The retries' floor (the nearest shoulder-to-target distance the pelvis reaches: two 17 × 17 pitch × yaw
+    grids with the height in closed form) against L-BFGS-B from 27 starts on eq. 2.6 written out here: never below
+    the true least distance (it is a distance some Θ within bounds reaches), and at most 5 mm above it."""
+    from reach_jax.selection import _nearest_distance
+
+    rng = np.random.default_rng(5)
+    lo, hi = np.asarray(robot.theta_min), np.asarray(robot.theta_max)
+    starts = np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], 3) for i in range(3)], indexing="ij"), -1).reshape(-1, 3)
+    gaps = []
+    for T in rng.uniform([-0.4, -1.2, 0.2], [1.0, 0.4, 1.6], size=(25, 3)):
+        best = min(
+            minimize(lambda th: np.sum((T - _shoulder(th, robot)) ** 2), s, method="L-BFGS-B", bounds=list(zip(lo, hi))).fun
+            for s in starts
+        )
+        d = float(_nearest_distance(jnp.asarray(T), robot, "right"))
+        gaps.append(d - np.sqrt(best))
+    gaps = np.asarray(gaps)
+    assert gaps.min() > -1e-6, gaps.min()
+    assert gaps.max() < 5e-3, gaps.max()  # measured 2.2 mm: the coarse grid's best node in another basin

@@ -196,10 +196,10 @@ def test_select_postures_recall_002(robot, recall_set, oracle, selected):
 
 @pytest.mark.xfail(
     strict=False,
-    reason="KNOWN LIMITATION: recall 0.986 (292/296) at mm_des 0.04 with the closed-form arm (0.976 with the "
-    "iterative one); misses 3 UNREACHABLE, 1 MAX_ITER: far targets where the arm keeps MM 0.04 beyond the band's "
-    "far end (the table's distance for a hand straight below the shoulder) but the pelvis cannot bring the "
-    "shoulder within it",
+    reason="KNOWN LIMITATION: recall 0.990 (293/296) at mm_des 0.04 with the closed-form arm (0.976 with the "
+    "iterative one); misses 3 MM_SHORTFALL: far targets where the optimiser's posture pairs a strongly pitched "
+    "pelvis with the arm, which the two-stage answer (least pelvis displacement for the distance, then the arm) "
+    "does not find (goal 9: a joint refinement)",
 )
 @pytest.mark.slow
 def test_select_postures_recall_004(robot, recall_set, oracle, selected):
