@@ -377,7 +377,10 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
         best=(jnp.asarray(-1.0, dtype), jnp.asarray(-jnp.inf, dtype), jnp.zeros(7, dtype)),
         fallback=(jnp.asarray(-jnp.inf, dtype), jnp.zeros(7, dtype)),
         seed=(jnp.asarray(-jnp.inf, dtype), zero, jnp.asarray(0)),
-        lo=zero, hi=zero, x=jnp.zeros(2, dtype), f=jnp.zeros(2, dtype),
+        lo=zero,
+        hi=zero,
+        x=jnp.zeros(2, dtype),
+        f=jnp.zeros(2, dtype),
     )
 
     def body(t, s):
@@ -393,8 +396,11 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
         c = s["seed"][1]
         b_lo, b_hi = c - h, c + h
         psi_grid = t.astype(dtype) * h
-        psis = jnp.where(grid, jnp.stack([psi_grid, psi_grid]),
-                         jnp.where(first, jnp.stack([b_hi - _GR * 2 * h, b_lo + _GR * 2 * h]), jnp.stack([xn, xn])))
+        psis = jnp.where(
+            grid,
+            jnp.stack([psi_grid, psi_grid]),
+            jnp.where(first, jnp.stack([b_hi - _GR * 2 * h, b_lo + _GR * 2 * h]), jnp.stack([xn, xn])),
+        )
         elbows = jnp.where(grid, jnp.stack([q4s[0], q4s[1]]), jnp.stack([q4, q4]))
         mm, m, q = jax.vmap(evaluate)(psis, elbows)
         merit = mm + pen * jnp.minimum(m, 0.0)
@@ -409,7 +415,9 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
         key = jnp.where(m >= 0, mm + 1e3, merit)
         k = jnp.argmax(key)
         seed = where(grid & (key[k] > s["seed"][0]), (key[k], psis[k], jnp.asarray(k)), s["seed"])
-        f_new = jnp.where(first, merit, jnp.where(left, jnp.stack([merit[0], s["f"][0]]), jnp.stack([s["f"][1], merit[0]])))
+        f_new = jnp.where(
+            first, merit, jnp.where(left, jnp.stack([merit[0], s["f"][0]]), jnp.stack([s["f"][1], merit[0]]))
+        )
         x_new = jnp.where(first, psis, jnp.where(left, jnp.stack([xn, s["x"][0]]), jnp.stack([s["x"][1], xn])))
         return dict(
             best=best, fallback=fb, seed=seed,
@@ -427,9 +435,6 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
     e_rot = 0.5 * jnp.sum(jnp.cross(R.T, R_target.T), axis=0)
     err = jnp.concatenate([p_target - p, e_rot])
     reached = (
-        dist_ok
-        & found
-        & (jnp.linalg.norm(err[:3]) <= options.pos_tol)
-        & (jnp.linalg.norm(err[3:]) <= options.rot_tol)
+        dist_ok & found & (jnp.linalg.norm(err[:3]) <= options.pos_tol) & (jnp.linalg.norm(err[3:]) <= options.rot_tol)
     )
     return q, reached, jnp.where(found & dist_ok, mm, 0.0), err

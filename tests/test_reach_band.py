@@ -139,10 +139,11 @@ def test_nearest_distance_matches_a_multistart_optimiser(robot):
     starts = np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], 3) for i in range(3)], indexing="ij"), -1).reshape(-1, 3)
     gaps = []
     for T in rng.uniform([-0.4, -1.2, 0.2], [1.0, 0.4, 1.6], size=(25, 3)):
-        best = min(
-            minimize(lambda th: np.sum((T - _shoulder(th, robot)) ** 2), s, method="L-BFGS-B", bounds=list(zip(lo, hi))).fun
-            for s in starts
-        )
+
+        def dist2(th, T=T):
+            return np.sum((T - _shoulder(th, robot)) ** 2)
+
+        best = min(minimize(dist2, s, method="L-BFGS-B", bounds=list(zip(lo, hi))).fun for s in starts)
         d = float(_nearest_distance(jnp.asarray(T), robot, "right"))
         gaps.append(d - np.sqrt(best))
     gaps = np.asarray(gaps)

@@ -81,7 +81,9 @@ def _mm_numpy(q, arm):
 def test_closed_form_manipulability(arm, q):
     """√det(JJᵀ) by Cauchy–Binet at the wrist centre equals NumPy's determinant of the generic Jacobian."""
     q = np.asarray(q)
-    assert float(swivel.srs_manipulability(jnp.asarray(q), arm)) == pytest.approx(_mm_numpy(q, arm), rel=1e-9, abs=1e-12)
+    assert float(swivel.srs_manipulability(jnp.asarray(q), arm)) == pytest.approx(
+        _mm_numpy(q, arm), rel=1e-9, abs=1e-12
+    )
 
 
 def _dense_best(p, R, arm, n=720):
@@ -145,3 +147,25 @@ def test_options_validate():
         swivel.SwivelOptions(n_swivel=1)
     with pytest.raises(UnknownNameError):
         ArmIKOptions(method="closed")
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-3.1, 3.1), min_size=3, max_size=3), st.sampled_from([(0, 1, 2), (4, 5, 6)]))
+def test_euler_branches_recompose(arm, q, triple):
+    """Both branches of the decomposition about a spherical triple's axes give back the rotation they came from
+    (composed by the generic Rodrigues of reach_jax.kinematics)."""
+    from reach_jax.kinematics import axis_angle
+
+    axes = [arm.axes[i] for i in triple]
+    R = (
+        axis_angle(axes[0], jnp.asarray(q[0]))
+        @ axis_angle(axes[1], jnp.asarray(q[1]))
+        @ axis_angle(axes[2], jnp.asarray(q[2]))
+    )
+    for b in np.asarray(swivel.euler_branches(R, *axes)):
+        Rb = (
+            axis_angle(axes[0], jnp.asarray(b[0]))
+            @ axis_angle(axes[1], jnp.asarray(b[1]))
+            @ axis_angle(axes[2], jnp.asarray(b[2]))
+        )
+        np.testing.assert_allclose(np.asarray(Rb), np.asarray(R), atol=1e-9)
