@@ -1,12 +1,15 @@
-"""Arm inverse kinematics with manipulability ascent over the self-motion.
+"""Arm inverse kinematics with manipulability ascent over the self-motion, and the arm stage's choice.
 
 A 7-DOF arm reaching a 6-D hand pose has a one-dimensional self-motion (the
-elbow swivel). The reach table (eq. 2.3) needs the *best* manipulability over
-that self-motion, and the full posture needs joint angles that put the hand
-on the target. Both use :func:`arm_ik`: damped least squares on the pose
-error, plus the gradient of log-manipulability projected into the Jacobian's
-null space (so it moves along the self-motion without leaving the pose),
-joint limits by clipping, a fixed iteration budget.
+elbow swivel). The full posture needs joint angles that put the hand on the
+target with the best manipulability over that self-motion. :func:`arm_ik` does
+it for any 7-DOF arm: damped least squares on the pose error, plus the
+gradient of log-manipulability projected into the Jacobian's null space (so it
+moves along the self-motion without leaving the pose), joint limits by
+clipping, a fixed iteration budget. An S-R-S arm (DRC-Hubo's) is solved in
+closed form instead (:mod:`reach_jax.swivel`); :func:`solve_arm` picks one by
+:attr:`ArmIKOptions.method`. The reach table has its own search
+(:func:`reach_jax.table.table_cell`).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from reach_jax import linalg
-from reach_jax.errors import UnknownNameError
+from reach_jax.errors import InvalidParameterError, UnknownNameError
 from reach_jax.kinematics import arm_fk, arm_jacobian, rot_x, rot_y
 from reach_jax.linalg import full_precision
 from reach_jax.manipulability import log_manipulability_reg, manipulability_from_jacobian
@@ -32,7 +35,7 @@ METHODS = ("auto", "swivel", "dls")
 
 @dataclasses.dataclass(frozen=True)
 class ArmIKOptions:
-    """Static settings of :func:`arm_ik`.
+    """Static settings of the arm stage: :func:`arm_ik`'s iteration, and the method :func:`solve_arm` uses.
 
     Attributes:
         n_iter: fixed number of iterations with manipulability ascent.
@@ -184,11 +187,17 @@ def best_of_seeds(p_target, R_target, seeds, arm, options: ArmIKOptions = ArmIKO
 
 def resolve_method(options: ArmIKOptions, arm: ArmChain) -> ArmIKOptions:
     """``options`` with method "auto" decided for ``arm`` where its numbers are known ("swivel" for an
-    S-R-S arm, else "dls"); unchanged where they are traced or the method is already explicit."""
-    if options.method != "auto":
-        return options
+    S-R-S arm, else "dls"); unchanged where they are traced or the method is already explicit. Raises
+    :class:`~reach_jax.errors.InvalidParameterError` for "swivel" on a (concrete) arm that is not S-R-S."""
     srs = structure_of(arm)
-    return options if srs is None else dataclasses.replace(options, method="swivel" if srs else "dls")
+    if options.method == "swivel" and srs is False:
+        raise InvalidParameterError(
+            'ArmIKOptions(method="swivel") needs an S-R-S arm (joints 1-3 and 5-7 each intersecting with '
+            'orthogonal axes); this one is not: use "dls" or "auto"'
+        )
+    if options.method != "auto" or srs is None:
+        return options
+    return dataclasses.replace(options, method="swivel" if srs else "dls")
 
 
 @full_precision

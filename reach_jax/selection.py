@@ -284,9 +284,10 @@ def _select_passes(
         # A pass that met mm_des is kept; the others try again (a fixed budget, one compiled copy of the
         # pipeline). The table holds the best manipulability for a hand straight below the shoulder; in
         # other directions the arm can fall short of it, or miss the orientation, at the band's end.
-        # "band": l0 moves 0.1, 0.35, then all of the way from the first choice to the band's middle
-        # (_RETRY; on 300 targets against a full-posture optimiser, recall 99.3 % / 98.0 % at mm_des
-        # 0.02 / 0.04, against 98.7 % / 97.6 % with two retries at 0.25 and 1). "paper": a short arm
+        # "band": l0 moves 0.1, 0.35, then all of the way from the first choice to the retry target, the band's
+        # middle or the nearest distance the pelvis reaches if that is further (_RETRY, _shoulder_distance; on
+        # 300 targets against a full-posture optimiser with the closed-form arm, recall 100 % / 99.0 % at mm_des
+        # 0.02 / 0.04; 98.65 % at 0.04 with the band's middle alone). "paper": a short arm
         # asks the table for more manipulability, mm_des·(mm_des / mm), so a shorter l0 (a failed
         # pelvis solve or IK repeats).
         ask, frac, done, best = carry
@@ -708,6 +709,8 @@ def select_postures(
             "keep": they keep the solver's last iterate (for diagnosis, never an answer).
         reach: "band" (default) or "paper": how the table constrains the shoulder distance
             (:func:`select_posture`).
+        ik_options: the arm stage (:class:`~reach_jax.arm.ArmIKOptions`); its method "auto" is decided here
+            for ``robot``'s arm: the closed form on an S-R-S arm (DRC-Hubo's), else the iterative IK.
     """
     check_hand(hand)
     if invalid not in INVALID:

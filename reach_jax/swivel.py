@@ -193,23 +193,27 @@ def _euler(R, a1, a2, a3):
     ((q₁, q₂, q₃), (q₁ + π, π − q₂, q₃ + π)) and (cos q₁, sin q₁) of the first.
 
     a₁ᵀ R a₃ = σ sin q₂ (σ = a₁·(a₂ × a₃) = ±1, cos q₂ ≥ 0 on the first branch); q₁ turns Rot(a₂, q₂) a₃
-    onto R a₃ about a₁, −q₃ turns Rot(a₂, −q₂) a₁ onto Rᵀ a₁ about a₃. The second branch gives the same
-    rotation: Rot(a₁, π) Rot(a₂, π − q₂) Rot(a₃, π) = Rot(a₂, q₂) when a₁ ⊥ a₂ ⊥ a₃."""
+    onto R a₃ about a₁, and q₃ is the turn about a₃ left over, (Rot(a₁, q₁) Rot(a₂, q₂))ᵀ R (so the three
+    compose to R also where cos q₂ = 0). The second branch gives the same rotation:
+    Rot(a₁, π) Rot(a₂, π − q₂) Rot(a₃, π) = Rot(a₂, q₂) when a₁ ⊥ a₂ ⊥ a₃."""
     sigma = _dot(a1, _cross(a2, a3))
     s2 = jnp.clip(sigma * _dot(a1, _mv(R, a3)), -1.0, 1.0)
     c2 = jnp.sqrt(jnp.maximum(1.0 - s2 * s2, 0.0))
     q2 = jnp.arctan2(s2, c2)
     y1, x1 = _about(a1, _turn(a2, c2, s2, a3), _mv(R, a3))
-    y3, x3 = _about(a3, _turn(a2, c2, -s2, a1), _mv(_T(R), a1))
-    q1, q3 = jnp.arctan2(y1, x1), -jnp.arctan2(y3, x3)
-    return ((q1, q2, q3), (q1 + jnp.pi, jnp.pi - q2, q3 + jnp.pi)), _cs((y1, x1)), _cs((-y3, x3))
+    q1 = jnp.arctan2(y1, x1)  # 0 at the singularity cos q₂ = 0, where only q₁ ± q₃ is determined
+    c1, s1 = _cs((y1, x1))
+    # q₃ from what is left, Rot(a₃, q₃) = (Rot(a₁, q₁) Rot(a₂, q₂))ᵀ R: exact also at the singularity
+    left = _turn(a2, c2, -s2, _turn(a1, c1, -s1, _mv(R, a1)))
+    q3 = jnp.arctan2(*_about(a3, a1, left))
+    return ((q1, q2, q3), (q1 + jnp.pi, jnp.pi - q2, q3 + jnp.pi)), (c1, s1)
 
 
 def euler_branches(R: jax.Array, a1: jax.Array, a2: jax.Array, a3: jax.Array) -> jax.Array:
     """(2, 3) angles (q₁, q₂, q₃) with Rot(a₁, q₁) Rot(a₂, q₂) Rot(a₃, q₃) = ``R`` (3, 3), for unit,
     mutually orthogonal axes (3,): a₁ᵀ R a₃ = σ sin q₂ (σ = a₁·(a₂ × a₃) = ±1), so q₂ or π − q₂; q₁ turns
-    Rot(a₂, q₂) a₃ onto R a₃ about a₁, and −q₃ turns Rot(a₂, −q₂) a₁ onto Rᵀ a₁ about a₃."""
-    (b0, b1), _, _ = _euler(_mat(R), _vec(a1), _vec(a2), _vec(a3))
+    Rot(a₂, q₂) a₃ onto R a₃ about a₁, and q₃ is the turn about a₃ left over (see :func:`_euler`)."""
+    (b0, b1), _ = _euler(_mat(R), _vec(a1), _vec(a2), _vec(a3))
     return jnp.stack([jnp.stack(b0), jnp.stack(b1)])
 
 
@@ -264,8 +268,8 @@ def _geometry(R_t, w, psi, q4, A: _Arm):
     G = (xw, _add(_scale(c, nw), _scale(s, tw)), _sub(_scale(c, tw), _scale(s, nw)))  # columns of F(w) R_x(ψ)
     H = _frame(v)
     R123 = tuple(tuple(G[0][i] * H[0][j] + G[1][i] * H[1][j] + G[2][i] * H[2][j] for j in range(3)) for i in range(3))
-    sh, cs1, _ = _euler(R123, A.axes[0], A.axes[1], A.axes[2])
-    wr, cs5, _ = _euler(_mm(_T(_mm(R123, R4)), R_t), A.axes[4], A.axes[5], A.axes[6])
+    sh, cs1 = _euler(R123, A.axes[0], A.axes[1], A.axes[2])
+    wr, cs5 = _euler(_mm(_T(_mm(R123, R4)), R_t), A.axes[4], A.axes[5], A.axes[6])
     qs = [list(sh[i]) + [q4] + list(wr[j]) for i in range(2) for j in range(2)]
     return qs, (R123, R4, cs1, cs5)
 
@@ -376,7 +380,7 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
     init = dict(
         best=(jnp.asarray(-1.0, dtype), jnp.asarray(-jnp.inf, dtype), jnp.zeros(7, dtype)),
         fallback=(jnp.asarray(-jnp.inf, dtype), jnp.zeros(7, dtype)),
-        seed=(jnp.asarray(-jnp.inf, dtype), zero, jnp.asarray(0)),
+        seed=(jnp.asarray(-jnp.inf, dtype), zero, jnp.asarray(0), jnp.asarray(False)),
         lo=zero,
         hi=zero,
         x=jnp.zeros(2, dtype),
@@ -411,10 +415,13 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
         fb = s["fallback"]
         for k in range(2):
             fb = where(m[k] > fb[0], (m[k], q[k]), fb)
-        # the golden section's seed: the best grid sample (feasible first, then by merit)
-        key = jnp.where(m >= 0, mm + 1e3, merit)
-        k = jnp.argmax(key)
-        seed = where(grid & (key[k] > s["seed"][0]), (key[k], psis[k], jnp.asarray(k)), s["seed"])
+        # the golden section's seed: the best grid sample, feasible ones before any infeasible one
+        feas = m >= 0
+        score = jnp.where(feas, mm, merit)
+        k = jnp.argmax(jnp.where(jnp.any(feas), jnp.where(feas, score, -jnp.inf), score))
+        f_seed, s_seed = s["seed"][3], s["seed"][0]
+        better = (feas[k] & ~f_seed) | ((feas[k] == f_seed) & (score[k] > s_seed))
+        seed = where(grid & better, (score[k], psis[k], jnp.asarray(k), feas[k]), s["seed"])
         f_new = jnp.where(
             first, merit, jnp.where(left, jnp.stack([merit[0], s["f"][0]]), jnp.stack([s["f"][1], merit[0]]))
         )

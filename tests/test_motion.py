@@ -134,13 +134,16 @@ def test_monotone_and_within_limits(robot, query, default_motion):
 def test_speed_limits_and_stretching(robot, query, default_motion):
     """Peak speed ≤ limit at every sample; T = max(T_req, T_needed); stretched iff T_needed > T_req.
 
-    The requested time is the median of the lanes' needed times, so that the query has lanes of both kinds
-    whatever postures the selection chose."""
+    The requested time lies halfway across the widest gap between the lanes' needed times, so that the query has lanes of
+    both kinds whatever postures the selection chose (and none within rounding of the requested time)."""
     _, _, sol = query
     ok = _ok(sol)
     x0, _ = _x(default_motion)
     need = _needed_duration(x0[:, 0], x0[:, -1], M.MotionOptions())
-    opt = M.MotionOptions(duration=float(np.median(need[ok])))
+    srt = np.sort(need[ok])
+    k = 1 + int(np.argmax(np.diff(srt)))  # the widest gap between two needed times
+    assert srt[k] - srt[k - 1] > 1e-6, srt
+    opt = M.MotionOptions(duration=0.5 * float(srt[k - 1] + srt[k]))
     motion = M.reaching_motions(sol, robot=robot, options=opt)
     x, xd = _x(motion)
     limits = opt.speed_limits()

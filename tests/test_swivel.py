@@ -140,6 +140,28 @@ def test_float32(arm):
     assert float(jnp.max(jnp.abs(err[:, :3]))) < 1e-5
 
 
+@pytest.mark.parametrize("triple", [(0, 1, 2), (4, 5, 6)])
+@pytest.mark.parametrize("middle", [np.pi / 2, -np.pi / 2])
+def test_euler_at_the_singularity(arm, triple, middle):
+    """At cos q₂ = 0 only q₁ ± q₃ is determined: the decomposition still composes back to the rotation."""
+    from reach_jax.kinematics import axis_angle
+
+    axes = [arm.axes[i] for i in triple]
+    q = (0.3, middle, 0.5)
+    R = (
+        axis_angle(axes[0], jnp.asarray(q[0]))
+        @ axis_angle(axes[1], jnp.asarray(q[1]))
+        @ axis_angle(axes[2], jnp.asarray(q[2]))
+    )
+    for b in np.asarray(swivel.euler_branches(R, *axes)):
+        Rb = (
+            axis_angle(axes[0], jnp.asarray(b[0]))
+            @ axis_angle(axes[1], jnp.asarray(b[1]))
+            @ axis_angle(axes[2], jnp.asarray(b[2]))
+        )
+        np.testing.assert_allclose(np.asarray(Rb), np.asarray(R), atol=1e-9)
+
+
 def test_options_validate():
     from reach_jax.errors import InvalidParameterError, UnknownNameError
 
@@ -147,6 +169,14 @@ def test_options_validate():
         swivel.SwivelOptions(n_swivel=1)
     with pytest.raises(UnknownNameError):
         ArmIKOptions(method="closed")
+
+
+def test_swivel_refused_on_another_arm(arm):
+    from reach_jax.errors import InvalidParameterError
+
+    bent = dataclasses.replace(arm, offsets=arm.offsets.at[5].set(jnp.array([0.0, 0.0, -0.02])))
+    with pytest.raises(InvalidParameterError, match="S-R-S"):
+        resolve_method(ArmIKOptions(method="swivel"), bent)
 
 
 @settings(max_examples=40, deadline=None)
