@@ -134,8 +134,9 @@ def test_monotone_and_within_limits(robot, query, default_motion):
 def test_speed_limits_and_stretching(robot, query, default_motion):
     """Peak speed ≤ limit at every sample; T = max(T_req, T_needed); stretched iff T_needed > T_req.
 
-    The requested time lies halfway across the widest gap between the lanes' needed times, so that the query has lanes of
-    both kinds whatever postures the selection chose (and none within rounding of the requested time)."""
+    The requested time lies halfway across the widest gap between the lanes' needed times, so that the query
+    has lanes of both kinds whatever postures the selection chose (none within rounding of the requested
+    time)."""
     _, _, sol = query
     ok = _ok(sol)
     x0, _ = _x(default_motion)

@@ -6,6 +6,7 @@ joint angles within the limits) and against a dense sample of the self-motion.
 """
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -140,28 +141,6 @@ def test_float32(arm):
     assert float(jnp.max(jnp.abs(err[:, :3]))) < 1e-5
 
 
-@pytest.mark.parametrize("triple", [(0, 1, 2), (4, 5, 6)])
-@pytest.mark.parametrize("middle", [np.pi / 2, -np.pi / 2])
-def test_euler_at_the_singularity(arm, triple, middle):
-    """At cos q₂ = 0 only q₁ ± q₃ is determined: the decomposition still composes back to the rotation."""
-    from reach_jax.kinematics import axis_angle
-
-    axes = [arm.axes[i] for i in triple]
-    q = (0.3, middle, 0.5)
-    R = (
-        axis_angle(axes[0], jnp.asarray(q[0]))
-        @ axis_angle(axes[1], jnp.asarray(q[1]))
-        @ axis_angle(axes[2], jnp.asarray(q[2]))
-    )
-    for b in np.asarray(swivel.euler_branches(R, *axes)):
-        Rb = (
-            axis_angle(axes[0], jnp.asarray(b[0]))
-            @ axis_angle(axes[1], jnp.asarray(b[1]))
-            @ axis_angle(axes[2], jnp.asarray(b[2]))
-        )
-        np.testing.assert_allclose(np.asarray(Rb), np.asarray(R), atol=1e-9)
-
-
 def test_options_validate():
     from reach_jax.errors import InvalidParameterError, UnknownNameError
 
@@ -179,23 +158,29 @@ def test_swivel_refused_on_another_arm(arm):
         resolve_method(ArmIKOptions(method="swivel"), bent)
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.lists(st.floats(-3.1, 3.1), min_size=3, max_size=3), st.sampled_from([(0, 1, 2), (4, 5, 6)]))
-def test_euler_branches_recompose(arm, q, triple):
-    """Both branches of the decomposition about a spherical triple's axes give back the rotation they came from
-    (composed by the generic Rodrigues of reach_jax.kinematics)."""
+def _recomposes(arm, triple, q):
+    """Both branches of the decomposition of Rot(a₁, q₁) Rot(a₂, q₂) Rot(a₃, q₃) about a spherical triple's axes
+    compose back to it (by the generic Rodrigues of reach_jax.kinematics)."""
     from reach_jax.kinematics import axis_angle
 
     axes = [arm.axes[i] for i in triple]
-    R = (
-        axis_angle(axes[0], jnp.asarray(q[0]))
-        @ axis_angle(axes[1], jnp.asarray(q[1]))
-        @ axis_angle(axes[2], jnp.asarray(q[2]))
-    )
+
+    def compose(angles):
+        return functools.reduce(jnp.matmul, [axis_angle(a, jnp.asarray(x)) for a, x in zip(axes, angles)])
+
+    R = compose(q)
     for b in np.asarray(swivel.euler_branches(R, *axes)):
-        Rb = (
-            axis_angle(axes[0], jnp.asarray(b[0]))
-            @ axis_angle(axes[1], jnp.asarray(b[1]))
-            @ axis_angle(axes[2], jnp.asarray(b[2]))
-        )
-        np.testing.assert_allclose(np.asarray(Rb), np.asarray(R), atol=1e-9)
+        np.testing.assert_allclose(np.asarray(compose(b)), np.asarray(R), atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-3.1, 3.1), min_size=3, max_size=3), st.sampled_from([(0, 1, 2), (4, 5, 6)]))
+def test_euler_branches_recompose(arm, q, triple):
+    _recomposes(arm, triple, q)
+
+
+@pytest.mark.parametrize("triple", [(0, 1, 2), (4, 5, 6)])
+@pytest.mark.parametrize("middle", [np.pi / 2, -np.pi / 2])
+def test_euler_at_the_singularity(arm, triple, middle):
+    """At cos q₂ = 0 only q₁ ± q₃ is determined: the decomposition still composes back to the rotation."""
+    _recomposes(arm, triple, (0.3, middle, 0.5))
