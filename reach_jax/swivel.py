@@ -32,6 +32,7 @@ from jax import lax
 from reach_jax.kinematics import arm_fk
 from reach_jax.linalg import full_precision
 from reach_jax.robot import ArmChain
+from reach_jax.table import is_spherical, wrap_to_limits
 from reach_jax.validate import in_range
 
 _TWO_PI = 2.0 * np.pi
@@ -65,25 +66,13 @@ class SwivelOptions:
             r(name, getattr(self, name), 0.0, low_open=True)
 
 
-def _orthogonal(u: np.ndarray) -> bool:
-    u = u / np.linalg.norm(u, axis=1, keepdims=True)
-    return max(abs(u[0] @ u[1]), abs(u[1] @ u[2]), abs(u[0] @ u[2])) < 1e-9
-
-
 def is_srs(arm: ArmChain) -> bool:
     """Whether ``arm`` (concrete leaves) is S-R-S: joints 1–3 and 5–7 each intersecting with orthogonal axes.
 
     Raises ``TypeError`` for traced leaves (the structure is decided while tracing): see
     :func:`structure_of`.
     """
-    axes = np.asarray(arm.axes, np.float64)
-    off = np.asarray(arm.offsets, np.float64)
-    return bool(
-        _orthogonal(axes[0:3])
-        and _orthogonal(axes[4:7])
-        and np.all(np.abs(off[1:3]) < 1e-12)
-        and np.all(np.abs(off[5:7]) < 1e-12)
-    )
+    return is_spherical(arm, 0) and is_spherical(arm, 4)
 
 
 def structure_of(arm: ArmChain) -> bool | None:
@@ -217,12 +206,6 @@ def euler_branches(R: jax.Array, a1: jax.Array, a2: jax.Array, a3: jax.Array) ->
     return jnp.stack([jnp.stack(b0), jnp.stack(b1)])
 
 
-def _wrap(v, lo, hi):
-    """``v`` shifted by a multiple of 2π to the copy nearest to [lo, hi] (a revolute joint)."""
-    w = lo + jnp.mod(v - lo, _TWO_PI)  # in [lo, lo + 2π)
-    return jnp.where(w - hi > lo + _TWO_PI - w, w - _TWO_PI, w)
-
-
 class _Arm:
     """The arm's numbers as lanes: unit axes, offsets and limits (scalars, traced or not)."""
 
@@ -259,7 +242,7 @@ def elbow_angles(d2: jax.Array, arm: ArmChain) -> tuple[jax.Array, jax.Array]:
 
 def _geometry(R_t, w, psi, q4, A: _Arm):
     """At (``psi``, ``q4``): the four postures (4 × 7 lanes, unwrapped), and what MM needs: R₁₂₃,
-    Rot(a₄, q₄), (cos, sin) of q₁ and q₅ of the first posture."""
+    R₁₂₃ Rot(a₄, q₄), (cos, sin) of q₁ and q₅ of the first posture."""
     R4 = _rot(A.axes[3], q4)
     v = _add(A.off[3], _mv(R4, A.off[4]))
     # R₁₂₃ v̂ = ŵ: R₁₂₃ = F(w) R_x(ψ) F(v)ᵀ, a turn ψ about the shoulder–wrist axis (F's first column)
@@ -269,9 +252,10 @@ def _geometry(R_t, w, psi, q4, A: _Arm):
     H = _frame(v)
     R123 = tuple(tuple(G[0][i] * H[0][j] + G[1][i] * H[1][j] + G[2][i] * H[2][j] for j in range(3)) for i in range(3))
     sh, cs1 = _euler(R123, A.axes[0], A.axes[1], A.axes[2])
-    wr, cs5 = _euler(_mm(_T(_mm(R123, R4)), R_t), A.axes[4], A.axes[5], A.axes[6])
+    R1234 = _mm(R123, R4)
+    wr, cs5 = _euler(_mm(_T(R1234), R_t), A.axes[4], A.axes[5], A.axes[6])
     qs = [list(sh[i]) + [q4] + list(wr[j]) for i in range(2) for j in range(2)]
-    return qs, (R123, R4, cs1, cs5)
+    return qs, (R123, R1234, cs1, cs5)
 
 
 @full_precision
@@ -286,18 +270,17 @@ def swivel_postures(p_target: jax.Array, R_target: jax.Array, psi: jax.Array, q4
     p_t, R_t = _vec(p_target), _mat(R_target)
     w = _sub(_sub(p_t, _mv(R_t, A.off[7])), A.off[0])
     qs, _ = _geometry(R_t, w, psi, q4, A)
-    return jnp.stack([jnp.stack([_wrap(q[i], A.lo[i], A.hi[i]) for i in range(7)]) for q in qs])
+    return jnp.stack([jnp.stack([wrap_to_limits(q[i], A.lo[i], A.hi[i]) for i in range(7)]) for q in qs])
 
 
 def _det3(a, b, c):
     return _dot(a, _cross(b, c))
 
 
-def _srs_mm(R123, R4, cs1, cs5, R_t, w, A: _Arm):
+def _srs_mm(R123, R1234, cs1, cs5, R_t, w, A: _Arm):
     """√det(J Jᵀ) (eq. 2.1) of an S-R-S arm in closed form (see :func:`srs_manipulability`), lanes;
     ``cs1``, ``cs5``: (cos, sin) of q₁ and q₅."""
     ax = A.axes
-    R1234 = _mm(R123, R4)
     z = [ax[0], _turn(ax[0], *cs1, ax[1]), _mv(R123, ax[2]), _mv(R123, ax[3]), _mv(R1234, ax[4]),
          _mv(R1234, _turn(ax[4], *cs5, ax[5])), _mv(R_t, ax[6])]  # fmt: skip
     elbow = _mv(R123, A.off[3])  # joint 4 relative to joint 1
@@ -329,7 +312,7 @@ def srs_manipulability(q: jax.Array, arm: ArmChain) -> jax.Array:
     R_t = functools.reduce(_mm, R[3:], R123)
     w = _add(_mv(R123, A.off[3]), _mv(_mm(R123, R[3]), A.off[4]))
     cs = [(jnp.cos(q[i]), jnp.sin(q[i])) for i in (0, 4)]
-    return _srs_mm(R123, R[3], cs[0], cs[1], R_t, w, A)
+    return _srs_mm(R123, _mm(R123, R[3]), cs[0], cs[1], R_t, w, A)
 
 
 @full_precision
@@ -361,7 +344,7 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
         raw, geo = _geometry(R_t, w, psi, q4, A)
         best_q, best_m = None, None
         for qr in raw:
-            qw = [_wrap(qr[i], A.lo[i], A.hi[i]) for i in range(7)]
+            qw = [wrap_to_limits(qr[i], A.lo[i], A.hi[i]) for i in range(7)]
             m = functools.reduce(jnp.minimum, [jnp.minimum(qw[i] - A.lo[i], A.hi[i] - qw[i]) for i in range(7)])
             if best_q is None:
                 best_q, best_m = qw, m

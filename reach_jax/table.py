@@ -150,17 +150,21 @@ class TableOptions:
             raise InvalidParameterError(f"TableOptions.flips: expected joint triples in 0..6, got {self.flips}")
 
 
+def is_spherical(arm, i: int) -> bool:
+    """Whether joints (i, i+1, i+2) of ``arm`` (concrete arrays) intersect (no offset between them) with
+    mutually orthogonal axes: a spherical shoulder or wrist."""
+    u = np.asarray(arm.axes, np.float64)[i : i + 3]
+    u = u / np.linalg.norm(u, axis=1, keepdims=True)
+    ortho = max(abs(u[0] @ u[1]), abs(u[1] @ u[2]), abs(u[0] @ u[2])) < 1e-9
+    return bool(ortho and np.all(np.abs(np.asarray(arm.offsets, np.float64)[i + 1 : i + 3]) < 1e-12))
+
+
 def spherical_triples(arm) -> tuple[tuple[int, int, int], ...]:
-    """The joint triples (i, i+1, i+2) of ``arm`` (concrete arrays) whose axes intersect (no offset between
-    them) and are mutually orthogonal: the groups :attr:`TableOptions.flips` may flip."""
-    axes = np.asarray(arm.axes, np.float64)
-    axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
-    offsets = np.asarray(arm.offsets, np.float64)
+    """The joint triples (i, i+1, i+2) of ``arm`` (concrete arrays) that are spherical (:func:`is_spherical`):
+    the groups :attr:`TableOptions.flips` may flip."""
     out, i = [], 0
     while i + 2 < 7:
-        u = axes[i : i + 3]
-        ortho = max(abs(u[0] @ u[1]), abs(u[1] @ u[2]), abs(u[0] @ u[2])) < 1e-9
-        if ortho and np.all(np.abs(offsets[i + 1 : i + 3]) < 1e-12):
+        if is_spherical(arm, i):
             out.append((i, i + 1, i + 2))
             i += 3
         else:
@@ -308,7 +312,7 @@ def _rot_xyz_lanes(r, p, y):
     ]
 
 
-def _wrap(v, lo, hi):
+def wrap_to_limits(v, lo, hi):
     """``v`` shifted by a multiple of 2π to the nearest copy of [lo, hi] (a revolute joint)."""
     two_pi = 2.0 * np.pi
     x = v - lo
@@ -376,12 +380,12 @@ class _Cell:
         def marg(v, i):
             return jnp.minimum(v - A.lo[i], A.hi[i] - v)
 
-        w = [_wrap(q[m], A.lo[m], A.hi[m]) for m in range(7)]
+        w = [wrap_to_limits(q[m], A.lo[m], A.hi[m]) for m in range(7)]
         m_w = [marg(w[m], m) for m in range(7)]
         groups = []
         for i, j, k in self.opt.flips:
-            f = [_wrap(q[i] + np.pi, A.lo[i], A.hi[i]), _wrap(np.pi - q[j], A.lo[j], A.hi[j]),
-                 _wrap(q[k] + np.pi, A.lo[k], A.hi[k])]  # fmt: skip
+            f = [wrap_to_limits(q[i] + np.pi, A.lo[i], A.hi[i]), wrap_to_limits(np.pi - q[j], A.lo[j], A.hi[j]),
+                 wrap_to_limits(q[k] + np.pi, A.lo[k], A.hi[k])]  # fmt: skip
             g_w = jnp.minimum(jnp.minimum(m_w[i], m_w[j]), m_w[k])
             g_f = jnp.minimum(jnp.minimum(marg(f[0], i), marg(f[1], j)), marg(f[2], k))
             groups.append(((i, j, k), f, g_w, g_f))
