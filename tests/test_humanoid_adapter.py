@@ -145,3 +145,47 @@ def test_fingerprint_has_no_machine_path():
     moved = dataclasses.replace(r, source=dataclasses.replace(r.source, path="elsewhere/scene_mjx.xml"))
     assert moved.fingerprint() == r.fingerprint()
     assert r.fingerprint() != rj.drc_hubo().fingerprint()
+
+
+def _squat(m, source, height):
+    """(hip, knee, ankle) right-leg angles of a squat in MuJoCo with the hip-pitch anchor above the ankle's, the
+    foot as flat as at the reference pose and the hip ``height`` (m) above the sole; and the fit's residual."""
+    from scipy.optimize import least_squares
+
+    from reach_jax.humanoid.adapter import _id, reference_qpos
+
+    q_ref = reference_qpos(m, source)
+    d = mujoco.MjData(m)
+    ids = [_id(m, "joint", j[1]) for j in (source.hip_pitch, source.knee, source.ankle_pitch)]
+    adr = [m.jnt_qposadr[i] for i in ids]
+    sole = _id(m, "site", source.feet[1])
+    d.qpos[:] = q_ref
+    mujoco.mj_kinematics(m, d)
+    flat = d.site_xmat[sole].reshape(3, 3)[:, 2].copy()
+
+    def res(x):
+        d.qpos[:] = q_ref
+        d.qpos[adr] = x
+        mujoco.mj_kinematics(m, d)
+        hip, ankle = d.xanchor[ids[0]], d.xanchor[ids[2]]
+        z = d.site_xmat[sole].reshape(3, 3)[:, 2]
+        return [ankle[0] - hip[0], z[0] - flat[0], hip[2] - d.site_xpos[sole][2] - height]
+
+    sol = least_squares(res, np.array([-0.8, 1.6, -0.8]) * np.sign(m.jnt_range[ids[1]][1]), xtol=1e-14, ftol=1e-14)
+    return sol.x, ids, float(np.max(np.abs(sol.fun)))
+
+
+def test_height_bound_is_the_deepest_flat_footed_squat(robot):
+    """θ1's lower bound (less its margin) is the deepest squat MuJoCo's legs make with the foot flat and the hip
+    above the ankle, within the knee and ankle-pitch ranges; 1 cm deeper leaves a range (so neither the old
+    plantarflexion side of the ankle range, far too shallow, nor a bound too deep passes)."""
+    r, source, m = robot
+    deepest = float(r.theta01 + r.theta_min[0]) - 0.03  # hip above the sole; from_mjcf's default height_margin
+
+    def within(x, ids, slack):
+        return all(m.jnt_range[i][0] - slack <= v <= m.jnt_range[i][1] + slack for v, i in zip(x, ids))
+
+    x, ids, fit = _squat(m, source, deepest)
+    assert fit < 1e-6 and within(x[1:], ids[1:], 1e-3), (x, fit)
+    x, ids, fit = _squat(m, source, deepest - 0.01)
+    assert fit < 1e-6 and not within(x[1:], ids[1:], 0.0), (x, fit)

@@ -18,11 +18,11 @@ own kinematics (``mj_kinematics``):
 - bounds on Θ from the joint limits and the leg geometry (below), masses
   from the body masses.
 
-θ1 bounds: the hip above the ankle with both feet flat, knee flexion k. The
-hip-to-ankle distance is √(L1² + L2² + 2 L1 L2 cos k); the shank leans
-forward by asin(L1 sin k / distance), which the ankle-pitch limit bounds (the smaller of its two sides).
-θ1 spans the lowest feasible hip height to the straight-knee height, less
-margins. θ2 and θ3 bounds are the hip-pitch/waist-pitch and waist-yaw limits
+θ1 bounds: squats of the right leg with the hip-pitch anchor above the ankle's
+and the sole flat, the hip-pitch and ankle-pitch angles solved on MuJoCo's
+kinematics for knee angles across the knee's range (:func:`_leg_bounds`).
+θ1 spans the lowest hip height of such a squat within the joint ranges to the
+highest, less margins. θ2 and θ3 bounds are the hip-pitch/waist-pitch and waist-yaw limits
 intersected with ``pitch_limits`` and ``yaw_limits`` (the COM, not the
 joints, limits how far a real humanoid can lean; the whole-body posture
 reports the COM margin it gets).
@@ -228,22 +228,60 @@ def arm_chain(m, source: MjcfSource, hand: str = "right") -> tuple[ArmChain, np.
     return chain, first, q_offset, R_e @ d.site_xmat[site].reshape(3, 3)
 
 
-def _leg_bounds(m, source: MjcfSource, theta01: float, margin: float) -> tuple[float, float]:
-    """θ1 range (m) from the right leg's geometry and its knee and ankle-pitch limits (module docstring)."""
-    d = _kinematics(m, reference_qpos(m, source))
-    hip, knee, ankle = (d.xanchor[_id(m, "joint", j[1])] for j in (source.hip_pitch, source.knee, source.ankle_pitch))
-    sole = d.site_xpos[_id(m, "site", source.feet[1])]
-    l1, l2 = np.linalg.norm(hip - knee), np.linalg.norm(knee - ankle)
-    h_ankle = ankle[2] - sole[2]
-    kid, aid = _id(m, "joint", source.knee[1]), _id(m, "joint", source.ankle_pitch[1])
-    k_max = float(np.max(np.abs(m.jnt_range[kid]))) if m.jnt_limited[kid] else 2.5
-    a_max = float(np.min(np.abs(m.jnt_range[aid]))) if m.jnt_limited[aid] else 1.0  # either way's limit
-    k = np.linspace(0.0, k_max, 2001)
-    dist = np.sqrt(l1 * l1 + l2 * l2 + 2 * l1 * l2 * np.cos(k))
-    lean = np.arcsin(np.clip(l1 * np.sin(k) / dist, -1, 1))
-    ok = lean <= a_max
-    h = h_ankle + dist
-    return float(np.min(h[ok]) - theta01 + margin), float(h[0] - theta01 - margin)
+def _leg_bounds(m, source: MjcfSource, theta01: float, margin: float, n: int = 241) -> tuple[float, float]:
+    """θ1 range (m): the hip heights of flat-footed squats of the right leg within its joint ranges (module
+    docstring), less ``margin`` at both ends.
+
+    For ``n`` knee angles over the knee's range, Gauss–Newton on MuJoCo's kinematics (the root held at the
+    reference pose, finite-difference Jacobian, warm-started along the sweep) finds the hip-pitch and
+    ankle-pitch angles that put the ankle's anchor below the hip's and keep the sole as flat as at the
+    reference pose; the squat counts where both angles are within their ranges. The geometry is MuJoCo's
+    own, so offset or tilted joint axes (Apollo's) and a knee whose zero is not straight (the G1's) are
+    taken as they are.
+    """
+    import mujoco
+
+    q_ref = reference_qpos(m, source)
+    d = mujoco.MjData(m)
+    ids = [_id(m, "joint", j[1]) for j in (source.hip_pitch, source.knee, source.ankle_pitch)]
+    adr = [int(m.jnt_qposadr[i]) for i in ids]
+    sole = _id(m, "site", source.feet[1])
+    d.qpos[:] = q_ref
+    mujoco.mj_kinematics(m, d)
+    flat = d.site_xmat[sole].reshape(3, 3)[:, 2].copy()
+
+    def at(x):
+        d.qpos[:] = q_ref
+        d.qpos[adr] = x
+        mujoco.mj_kinematics(m, d)
+        hip, ankle = d.xanchor[ids[0]], d.xanchor[ids[2]]
+        z = d.site_xmat[sole].reshape(3, 3)[:, 2]
+        return np.array([ankle[0] - hip[0], z[0] - flat[0]]), float(hip[2] - d.site_xpos[sole][2])
+
+    def rng(i):
+        return m.jnt_range[i] if m.jnt_limited[i] else np.array([-np.pi, np.pi])
+
+    k_lo, k_hi = rng(ids[1])
+    ha = np.array([q_ref[adr[0]], q_ref[adr[2]]], np.float64)
+    heights = []
+    for k in np.linspace(max(k_lo, 0.0) if k_hi > 0 else k_lo, k_hi if k_hi > 0 else min(k_hi, 0.0), n):
+        for _ in range(20):
+            r, h = at([ha[0], k, ha[1]])
+            if np.max(np.abs(r)) < 1e-10:
+                break
+            J = np.empty((2, 2))
+            for c in range(2):
+                e = np.zeros(2)
+                e[c] = 1e-6
+                J[:, c] = (at([ha[0] + e[0], k, ha[1] + e[1]])[0] - r) / 1e-6
+            ha = ha - np.linalg.lstsq(J, r, rcond=None)[0]
+        r, h = at([ha[0], k, ha[1]])
+        inside = all(rng(i)[0] <= v <= rng(i)[1] for v, i in zip((ha[0], ha[1]), (ids[0], ids[2])))
+        if np.max(np.abs(r)) < 1e-8 and inside:
+            heights.append(h)
+    if not heights:
+        raise InvalidParameterError(f"{source.path!r}: no flat-footed squat of the right leg within its joint ranges")
+    return float(min(heights) - theta01 + margin), float(max(heights) - theta01 - margin)
 
 
 def _joint_range(m, name: str | None, default: tuple[float, float]) -> tuple[float, float]:
