@@ -140,9 +140,20 @@ def arm_ik(
     q = lax.fori_loop(0, options.n_iter, lambda _, q: step(q, options.damping, options.ascend), q)
     q = lax.fori_loop(0, options.n_polish, lambda _, q: step(q, 0.1 * options.damping, False), q)
     e = pose_error(q, p_target, R_target, arm)
-    reached = (jnp.linalg.norm(e[:3]) <= options.pos_tol) & (jnp.linalg.norm(e[3:]) <= options.rot_tol)
+    reached = pose_reached(q, p_target, R_target, arm, e, options)
     mm = manipulability_from_jacobian(arm_jacobian(q, arm))
     return q, reached, mm, e
+
+
+def pose_reached(q, p_target, R_target, arm: ArmChain, e, options: ArmIKOptions) -> jax.Array:
+    """Whether the palm at ``q`` is on the pose: |e_p| ≤ pos_tol and a rotation error of at most asin(rot_tol).
+
+    :func:`pose_error`'s rotation part has norm sin φ for a rotation error φ, so it vanishes at φ = π as at 0;
+    the test also asks tr(R_targetᵀ R) > 1 (φ < π/2), which tells the two apart.
+    """
+    _, R = arm_fk(q, arm)
+    same_half = jnp.sum(R * R_target) > 1.0
+    return (jnp.linalg.norm(e[:3]) <= options.pos_tol) & (jnp.linalg.norm(e[3:]) <= options.rot_tol) & same_half
 
 
 @full_precision
