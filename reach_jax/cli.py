@@ -108,6 +108,9 @@ def _posture_args(s: argparse.ArgumentParser) -> None:
     s.add_argument("--reach", choices=("band", "paper"), default="band",
                    help="shoulder distance: anywhere in the table's band of distances with enough manipulability "
                         "(default; standing still where standing reaches), or the paper's far end")  # fmt: skip
+    s.add_argument("--refine", choices=("off", "failed", "all"), default="off",
+                   help="joint refinement of pelvis and arm (beyond the paper): none (default), for the targets the "
+                        "two stages leave without a posture, or for every target")  # fmt: skip
     s.add_argument("--table", type=pathlib.Path, help="reach table .npz (default: cached, built on first use)")
     s.add_argument("--json", action="store_true", help="print JSON")
     s.add_argument("--float64", action="store_true", help="solve in float64")
@@ -230,6 +233,7 @@ def _select(args, targets, options):
         options=options,
         payload=args.payload,
         reach=args.reach,
+        refine=args.refine,
     )
     n = targets.shape[0]
     parts = []

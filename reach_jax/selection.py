@@ -19,11 +19,13 @@ import numpy as np
 from reach_jax import sharding
 from reach_jax import validate as V
 from reach_jax.arm import ArmIKOptions, reach_rotation, resolve_method, seed_configs, solve_arm
-from reach_jax.errors import ShapeError, UnknownNameError
+from reach_jax.errors import InvalidParameterError, ShapeError, UnknownNameError
 from reach_jax.implicit import attach
 from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
 from reach_jax.linalg import full_precision
 from reach_jax.posture import energy_term, total_objective
+from reach_jax.refine import MODES as REFINE_MODES
+from reach_jax.refine import RefineOptions, refine_best
 from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
 from reach_jax.sharding import Devices
 from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis, needs_fallback
@@ -65,7 +67,7 @@ class PostureSolution:
 
     @property
     def ok(self) -> np.ndarray:
-        """Mask of valid answers (CONVERGED or BOUND_LIMITED)."""
+        """Mask of valid answers (CONVERGED, BOUND_LIMITED or REFINED)."""
         return Status.is_ok(self.status)
 
     def summary(self) -> dict[str, int]:
@@ -470,15 +472,84 @@ def _solve_pelvis_batch(targets, l0, theta0, weights, payload, robot, hand, opti
     return _mask_invalid(jax.vmap(one)(targets, l0, theta0, weights, payload))
 
 
-@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "invalid", "reach"))
+_SELECT_STATIC = ("hand", "options", "ik_options", "mm_rtol", "invalid", "reach", "refine", "refine_options")
+
+
+@functools.partial(jax.jit, static_argnames=_SELECT_STATIC)
 def _select_batch(
     targets, mm_des, orientation, theta0, weights, payload, robot, table, hand, options, ik_options, mm_rtol,
-    invalid="nan", reach="band",
+    invalid="nan", reach="band", refine="off", refine_options=RefineOptions(),
 ):  # fmt: skip
     def one(t, m, o, t0, w, p):
         return select_posture(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, payload=p, reach=reach)
 
-    return _finish(jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload), invalid)
+    args = (targets, mm_des, orientation, theta0, weights)
+    sol = jax.vmap(one)(*args, payload)
+    if refine != "off":  # in every lane: the program that runs on accelerators and under a user's jit
+        out = _refine_lanes(*args, sol.theta, sol.q_arm, robot, hand, refine_options, ik_options, mm_rtol)
+        sol = _take_refined(sol, out, args[0], args[3], args[4], robot, hand, refine)
+    return _finish(sol, invalid)
+
+
+def _refine_lanes(targets, mm_des, orientation, theta0, weights, theta_s, q_s, robot, hand, options, ik_options,
+                  mm_rtol):  # fmt: skip
+    def one(t, m, o, t0, w, th, q):
+        return refine_best(t, m, o, th, q, t0, w, robot, hand, options, ik_options, mm_rtol)
+
+    return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, theta_s, q_s)
+
+
+_refine_batch = jax.jit(_refine_lanes, static_argnames=("hand", "options", "ik_options", "mm_rtol"))
+
+
+def _take_refined(sol: PostureSolution, out: dict, targets, theta0, weights, robot, hand, mode: str):
+    """``sol`` with the refined posture in the lanes where it is valid and the two-stage answer is not
+    (``mode`` "failed"), or also where it is lower (``mode`` "all"). Such lanes get status REFINED, the shoulder
+    distance reached as ``l0``, and NaN λ and KKT error (no reduced problem was solved)."""
+    ok = Status.is_ok_jax(sol.status)
+    current = jnp.sum(weights * (sol.theta - theta0) ** 2, axis=-1)
+    better = ~ok | ((mode == "all") & (out["objective"] < current))
+    take = out["valid"] & better & (sol.status != Status.NONFINITE_INPUT)
+    dist = jnp.linalg.norm(targets - shoulder_position(out["theta"], robot, hand), axis=-1)
+    nan = jnp.full_like(sol.kkt, jnp.nan)
+
+    def pick(new, old):
+        return jnp.where(take.reshape(take.shape + (1,) * (old.ndim - take.ndim)), new.astype(old.dtype), old)
+
+    return dataclasses.replace(
+        sol, theta=pick(out["theta"], sol.theta), q_arm=pick(out["q"], sol.q_arm), mm=pick(out["mm"], sol.mm),
+        hand_error=pick(out["hand_error"], sol.hand_error), l0=pick(dist, sol.l0), lam=pick(nan, sol.lam),
+        kkt=pick(nan, sol.kkt), iterations=pick(jnp.full_like(sol.iterations, -1), sol.iterations),
+        status=pick(jnp.full_like(sol.status, Status.REFINED), sol.status),
+    )  # fmt: skip
+
+
+def _refine_on_host(sol: PostureSolution, args, robot, hand, mode, options, ik_options, mm_rtol):
+    """The refinement of the lanes that need it only (all finite lanes for "all"), compacted into chunks of
+    one size per lane count (a power of two, at least 64, at most _FALLBACK_CHUNK)."""
+    status = np.asarray(sol.status)
+    lanes = status != Status.NONFINITE_INPUT
+    if mode == "failed":
+        lanes &= ~Status.is_ok(status)
+    ids = np.nonzero(lanes)[0]
+    if ids.size == 0:
+        return sol
+    chunk = int(min(_FALLBACK_CHUNK, max(64, 1 << int(np.ceil(np.log2(ids.size))))))
+    host = [np.asarray(a) for a in args[:5]] + [np.asarray(sol.theta), np.asarray(sol.q_arm)]
+    outs = []
+    for s in range(0, ids.size, chunk):
+        part = ids[s : s + chunk]
+        idx = np.concatenate([part, np.full(chunk - part.size, part[0])])
+        out = _refine_batch(*[jnp.asarray(a[idx]) for a in host], robot, hand, options, ik_options, mm_rtol)
+        outs.append(jax.tree_util.tree_map(lambda v, k=part.size: np.asarray(v)[:k], out))
+    out = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
+    part_sol = jax.tree_util.tree_map(lambda v: None if v is None else jnp.asarray(np.asarray(v)[ids]), sol)
+    a = [jnp.asarray(np.asarray(x)[ids]) for x in (args[0], args[3], args[4])]
+    new = _take_refined(part_sol, jax.tree_util.tree_map(jnp.asarray, out), a[0], a[1], a[2], robot, hand, mode)
+    full = jax.tree_util.tree_map(np.array, sol)
+    for name in ("theta", "lam", "l0", "status", "iterations", "kkt", "q_arm", "mm", "hand_error"):
+        getattr(full, name)[ids] = np.asarray(getattr(new, name))
+    return jax.tree_util.tree_map(jnp.asarray, full)
 
 
 @functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "reach", "passes"))
@@ -690,6 +761,8 @@ def select_postures(
     devices: Devices = None,
     invalid: str = "nan",
     reach: str = "band",
+    refine: str = "off",
+    refine_options: RefineOptions | None = None,
 ) -> PostureSolution:
     """Batched full posture selection (paper Fig. 4 plus arm IK), jitted.
 
@@ -711,12 +784,23 @@ def select_postures(
             (:func:`select_posture`).
         ik_options: the arm stage (:class:`~reach_jax.arm.ArmIKOptions`); its method "auto" is decided here
             for ``robot``'s arm: the closed form on an S-R-S arm (DRC-Hubo's), else the iterative IK.
+        refine: beyond the paper, the joint refinement of pelvis and arm (:mod:`reach_jax.refine`): "off"
+            (default: the two stages alone), "failed" (the lanes the two stages leave without a valid answer,
+            but a finite input), or "all" (every lane; the refined posture is kept where it is valid and
+            lower). A kept lane has status ``REFINED``. On the CPU only the lanes refined run it; on an
+            accelerator or under a user's jit every lane does. Displacement objective only.
+        refine_options: :class:`~reach_jax.refine.RefineOptions`.
     """
     check_hand(hand)
     if invalid not in INVALID:
         raise UnknownNameError(f"invalid: {invalid!r} is not one of {INVALID}")
     if reach not in REACH:
         raise UnknownNameError(f"reach: {reach!r} is not one of {REACH}")
+    if refine not in REFINE_MODES:
+        raise UnknownNameError(f"refine: {refine!r} is not one of {REFINE_MODES}")
+    if refine != "off" and options is not None and options.objective != "displacement":
+        raise InvalidParameterError(f"refine={refine!r} needs the displacement objective, not {options.objective!r}")
+    refine_options = refine_options or RefineOptions()
     sharding.resolve_devices(devices)
     base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
     robot, t, n, th0, w, dtype = _common(targets, theta0, weights, base, mm_des)
@@ -730,10 +814,11 @@ def select_postures(
     options, ik_options = options or SolverOptions(), resolve_method(ik_options or ArmIKOptions(), base.arm)
     if host_fallback() and not V.traced(args, robot, table):  # retries for the unsettled lanes only
         sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices)
+        if refine != "off":
+            sol = _refine_on_host(sol, args, robot, hand, refine, refine_options, ik_options, float(mm_rtol))
         return _finish(sol, invalid)
-    return sharding.call(
-        _select_batch, args, (robot, table, hand, options, ik_options, float(mm_rtol), invalid, reach), devices
-    )
+    static = (robot, table, hand, options, ik_options, float(mm_rtol), invalid, reach, refine, refine_options)
+    return sharding.call(_select_batch, args, static, devices)
 
 
 def select_postures_two_hands(

@@ -10,7 +10,7 @@ import numpy as np
 class Status(enum.IntEnum):
     """Outcome of one lane of a posture solve (an ``int32`` in results).
 
-    ``CONVERGED`` and ``BOUND_LIMITED`` are valid answers; every other code
+    ``CONVERGED``, ``BOUND_LIMITED`` and ``REFINED`` are valid answers; every other code
     says why the lane's answer must not be used.
     """
 
@@ -32,6 +32,10 @@ class Status(enum.IntEnum):
     """The pelvis solve succeeded but the arm could not put the hand on the target pose."""
     MM_SHORTFALL = 8
     """The hand is on the target but the achieved manipulability is below mm_des − tolerance."""
+    REFINED = 9
+    """A valid posture from the joint refinement of pelvis and arm (``select_postures(refine=...)``):
+    hand on the target, MM ≥ mm_des − tolerance, within every bound (checked); a local minimum of the
+    refinement's penalty problem, not certified by the KKT test."""
 
     @property
     def meaning(self) -> str:
@@ -40,14 +44,14 @@ class Status(enum.IntEnum):
 
     @classmethod
     def is_ok(cls, status) -> np.ndarray:
-        """Boolean mask of lanes whose answer is valid (CONVERGED or BOUND_LIMITED)."""
+        """Boolean mask of lanes whose answer is valid (CONVERGED, BOUND_LIMITED or REFINED)."""
         s = np.asarray(status)
-        return (s == cls.CONVERGED) | (s == cls.BOUND_LIMITED)
+        return (s == cls.CONVERGED) | (s == cls.BOUND_LIMITED) | (s == cls.REFINED)
 
     @classmethod
     def is_ok_jax(cls, status):
         """Like :meth:`is_ok`, traceable under jit."""
-        return (status == cls.CONVERGED) | (status == cls.BOUND_LIMITED)
+        return (status == cls.CONVERGED) | (status == cls.BOUND_LIMITED) | (status == cls.REFINED)
 
     @classmethod
     def counts(cls, status) -> dict[str, int]:
@@ -66,4 +70,5 @@ _MEANING = {
     Status.NOT_MINIMUM: "the solver stopped at a maximum or saddle, not a minimum: no posture is returned",
     Status.ARM_IK_FAILED: "the arm could not put the hand on the target at the selected pelvis posture",
     Status.MM_SHORTFALL: "the hand reaches the target, but below the desired manipulability",
+    Status.REFINED: "a valid posture from the joint refinement of pelvis and arm (checked; not KKT-certified)",
 }

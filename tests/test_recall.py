@@ -17,6 +17,7 @@ import pytest
 import reach_jax as rj
 
 MM_VALUES = (0.02, 0.04)
+REFINE = ("off", "failed")  # the two stages alone (the default), and with the joint refinement of the lanes they miss
 RECALL_MIN = 0.99
 SEED = 0
 
@@ -51,12 +52,14 @@ def selected(robot, recall_set):
         rj.reach_table(robot, "right", progress=False)  # built once (cached on disk), then shared
         print(f"\nreach table (built or loaded): {time.perf_counter() - t:.1f} s")
         out = {}
-        for mm in MM_VALUES:
-            t = time.perf_counter()
-            sol = rj.select_postures(np.asarray(recall_set[0], np.float64), mm, robot)
-            out[mm] = dict(ok=np.asarray(sol.ok), status=np.asarray(sol.status), theta=np.asarray(sol.theta),
-                           q=np.asarray(sol.q_arm))  # fmt: skip
-            print(f"select_postures mm_des={mm}: {time.perf_counter() - t:.1f} s (first call compiles)")
+        for refine in REFINE:
+            for mm in MM_VALUES:
+                t = time.perf_counter()
+                sol = rj.select_postures(np.asarray(recall_set[0], np.float64), mm, robot, refine=refine)
+                out[refine, mm] = dict(ok=np.asarray(sol.ok), status=np.asarray(sol.status),
+                                       theta=np.asarray(sol.theta), q=np.asarray(sol.q_arm))  # fmt: skip
+                print(f"select_postures mm_des={mm}, refine={refine!r}: {time.perf_counter() - t:.1f} s "
+                      f"(first call compiles)")  # fmt: skip
         _CACHE["selected"] = out
     return _CACHE["selected"]
 
@@ -66,11 +69,11 @@ def _mm_rtol() -> float:
     return float(inspect.signature(rj.select_postures).parameters["mm_rtol"].default)
 
 
-def _comparison(mm, robot, recall_set, oracle, selected):
-    key = ("cmp", mm)
+def _comparison(mm, robot, recall_set, oracle, selected, refine="off"):
+    key = ("cmp", mm, refine)
     if key not in _CACHE:
         T, kind = recall_set[0], recall_set[1]
-        s = selected[mm]
+        s = selected[refine, mm]
         c = O.compare(s["ok"], s["status"], s["theta"], s["q"], T, mm, robot, oracle[mm], _mm_rtol(), _name)
         _CACHE[key] = c
         print("\n" + O.format_report(c, oracle[mm], T, kind, s["status"], _name))
@@ -171,19 +174,22 @@ def test_oracle_sanity(robot, recall_set, oracle):
 def test_select_postures_precision(robot, recall_set, oracle, selected):
     """Every valid lane is a real answer by the oracle's kinematics: hand within 1 mm of the target,
     MM ≥ mm_des (1 − mm_rtol), Θ and q within their bounds."""
-    for mm in MM_VALUES:
-        c = _comparison(mm, robot, recall_set, oracle, selected)
+    for refine, mm in selected:
+        c = _comparison(mm, robot, recall_set, oracle, selected, refine)
         bad = c["bad"]
         chk = c["check"]
         detail = [(int(i), float(chk["hand_error"][i]), float(chk["mm"][i]), bool(chk["in_bounds"][i]))
                   for i in bad[:5]]  # fmt: skip
-        assert len(bad) == 0, f"mm_des={mm}: {len(bad)} valid lanes fail (index, hand error, MM, in bounds): {detail}"
+        assert len(bad) == 0, (
+            f"mm_des={mm}, refine={refine!r}: {len(bad)} valid lanes fail (index, hand error, MM, in bounds): {detail}"
+        )
 
 
-def _recall(mm, robot, recall_set, oracle, selected):
-    c = _comparison(mm, robot, recall_set, oracle, selected)
+def _recall(mm, robot, recall_set, oracle, selected, refine="off"):
+    c = _comparison(mm, robot, recall_set, oracle, selected, refine)
     assert c["recall"] >= RECALL_MIN, (
-        f"mm_des={mm}: recall {c['recall']:.4f} ({c['n_feasible'] - len(c['miss'])}/{c['n_feasible']}), "
+        f"mm_des={mm}, refine={refine!r}: recall {c['recall']:.4f} "
+        f"({c['n_feasible'] - len(c['miss'])}/{c['n_feasible']}), "
         f"misses {c['miss_status']}"
     )
 
@@ -199,8 +205,15 @@ def test_select_postures_recall_002(robot, recall_set, oracle, selected):
     reason="KNOWN LIMITATION: recall 0.990 (293/296) at mm_des 0.04 with the closed-form arm (0.976 with the "
     "iterative one); misses 3 MM_SHORTFALL: far targets where the optimiser's posture pairs a strongly pitched "
     "pelvis with the arm, which the two-stage answer (least pelvis displacement for the distance, then the arm) "
-    "does not find (goal 9: a joint refinement)",
+    'does not find; with the joint refinement (refine="failed", test_select_postures_refined_recall) 295/296',
 )
 @pytest.mark.slow
 def test_select_postures_recall_004(robot, recall_set, oracle, selected):
     _recall(0.04, robot, recall_set, oracle, selected)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mm", MM_VALUES)
+def test_select_postures_refined_recall(robot, recall_set, oracle, selected, mm):
+    """With the joint refinement of the lanes the two stages miss (``refine="failed"``)."""
+    _recall(mm, robot, recall_set, oracle, selected, "failed")
