@@ -72,6 +72,11 @@ class RemovalOptions:
         mm_des: desired manipulability of the key postures (eq. 2.1); None: 70 % of the table's best.
         u_max: bound on the controller's COM shift (m).
         foot_tol: largest sole lift or slip that still counts as a success (m).
+        crouch: how far below the robot's highest stance (θ1's upper bound) the key postures may lower the
+            pelvis (m); None: the robot's own θ1 range. The controller, the feedforward and the tests of the
+            sequence were tuned with the adapter's earlier θ1 range, 15 mm wide; with the G1's full range
+            (MuJoCo's flat-footed squats, 14 cm) the key postures crouch to the bound, and the 3 kg test box
+            slipped the feet 2–3 cm (issue 20 revisits the sequence).
     """
 
     segment: float = 1.5
@@ -83,6 +88,7 @@ class RemovalOptions:
     mm_des: float | None = None
     u_max: float = 0.04
     foot_tol: float = 0.01
+    crouch: float | None = 0.015
 
     @property
     def duration(self) -> float:
@@ -258,6 +264,15 @@ class KeyPostures:
     com_margin: np.ndarray
 
 
+def stance_limited(robot: HumanoidModel, crouch: float | None) -> HumanoidModel:
+    """``robot`` with θ1's lower bound raised to at most ``crouch`` m below its upper bound (None: unchanged)."""
+    if crouch is None:
+        return robot
+    lo = np.array(robot.theta_min, np.float64)
+    lo[0] = max(lo[0], float(robot.theta_max[0]) - crouch)
+    return dataclasses.replace(robot, theta_min=jnp.asarray(lo, jnp.result_type(robot.theta_min)))
+
+
 def key_postures(sim: RemovalSim, grip, box_mass=0.0, table=None, progress: bool = False) -> KeyPostures:
     """Select and pose the 6 key postures of each lane ((N, 3) grip points; box masses (N,) kg, carried at
     keys 3–4 and counted in their COM task)."""
@@ -270,8 +285,14 @@ def key_postures(sim: RemovalSim, grip, box_mass=0.0, table=None, progress: bool
     table = table if table is not None else rj.reach_table(robot, sim.hand, progress=progress)
     mm_des = sim.options.mm_des or 0.7 * float(np.max(np.asarray(table.mm)))
     tg = key_targets(sim, grip).reshape(-1, 3).astype(np.float32)
-    # the paper's distance and non-valid keys posed too: the removal sequence as tuned (issue 20 revisits both)
-    sol = rj.select_postures(tg, mm_des, robot, sim.hand, table=table, invalid="keep", reach="paper")
+    table.check(robot, sim.hand)
+    stance = stance_limited(robot, sim.options.crouch)
+    table = dataclasses.replace(table, robot_key=stance.fingerprint())  # the same arm, so the same table
+    # the paper's distance and non-valid keys posed too: the removal sequence as tuned (issue 20 revisits both);
+    # keys the two stages miss are refined jointly. On the 16-position grid of benchmarks/humanoid_removal.py,
+    # within the tuned stance (crouch 15 mm): 41 of 96 keys valid without, 63 with; with the G1's full θ1
+    # range 64 and 88, of the 90 the independent full-posture optimiser solves (tests/test_refine.py)
+    sol = rj.select_postures(tg, mm_des, stance, sim.hand, table=table, invalid="keep", reach="paper", refine="failed")
     load = (np.asarray(LOADED[1:])[None, :] * np.broadcast_to(np.asarray(box_mass, np.float32), (n,))[:, None]).ravel()
     wb = whole_body_posture(robot, sol.theta, sol.q_arm, tg, sim.hand, payload=load.astype(np.float32))
     home = np.broadcast_to(sim.rig.qpos_home, (n, 1, sim.rig.qpos_home.size))
