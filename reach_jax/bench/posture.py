@@ -274,6 +274,44 @@ def _floor_of(name: str, fn, args, measured_s: float, n: int, dt, quick: bool, l
 # ----------------------------------------------------------------------------- full posture
 
 
+REFINE_MAX_BATCH = {"failed": 100_000, "all": 1_000}
+"""The largest batch ``bench full`` refines per mode: "all" runs the refinement (9 starts × 45 LM steps) in
+every lane, ~10 ms a lane on the 2-core CPU."""
+
+
+def _refine_rows(batches, robot, r, tab, T_all, dt, repeat, log) -> list[Row]:
+    """The joint refinement beside the two stages (goal 9): valid share and median displacement Σθ² of the
+    valid lanes, for ``refine="failed"`` and ``"all"`` (band), as ``select_postures`` runs them here."""
+    from reach_jax.arm import ArmIKOptions, resolve_method
+    from reach_jax.refine import RefineOptions
+    from reach_jax.selection import select_postures
+
+    rows = []
+    for mode in ("failed", "all"):
+        for n in [b for b in batches if b <= REFINE_MAX_BATCH[mode]]:
+            T = np.asarray(T_all[:n], dt)
+            if host_fallback():
+                ts, out, first = time_eager(lambda T=T, m=mode: select_postures(T, 0.04, robot, table=tab, refine=m),
+                                            repeat)  # fmt: skip
+                compile_s, label = first - min(ts), f"select_postures (full, refine={mode}) eager"
+            else:
+                ik = resolve_method(ArmIKOptions(), robot.arm)
+                static = dict(hand="right", options=SolverOptions(), ik_options=ik, mm_rtol=MM_RTOL, reach="band",
+                              refine=mode, refine_options=RefineOptions())  # fmt: skip
+                fargs = (jnp.asarray(T), jnp.full((n,), 0.04, dt), jnp.zeros((n, 3), dt), jnp.zeros((n, 3), dt),
+                         jnp.ones((n, 3), dt), jnp.zeros(n, dt), r, tab)  # fmt: skip
+                compile_s, ts, out = time_compiled(_select_batch, fargs, repeat, **static)
+                label = f"select_postures (full, refine={mode})"
+            st = np.asarray(out.status)
+            ok = np.asarray(Status.is_ok(st))
+            disp = np.sum(np.asarray(out.theta)[ok] ** 2, axis=-1)
+            note = (f"ok {ok.mean():.1%}, refined {np.mean(st == Status.REFINED):.1%}, median displacement "
+                    f"{np.median(disp):.3g}" if ok.any() else "ok 0%")  # fmt: skip
+            rows.append(row_from_times(label, n, compile_s, ts, note=note, group="full"))
+            log(fmt_row(rows[-1]))
+    return rows
+
+
 def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, table=None, floor: bool = True,
                quick_floor: bool = False, log=print) -> dict:  # fmt: skip
     """``select_postures`` (table lookup + pelvis + 7-DOF arm IK + manipulability) per batch size.
@@ -318,6 +356,7 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
                 label, note = f"{name} eager, CPU retries", f"ok {ok.mean():.1%}"
                 rows.append(row_from_times(label, n, first - min(ts), ts, note=note, group="full"))
                 log(fmt_row(rows[-1]))
+    rows += _refine_rows(batches, robot, r, tab, T_all, dt, repeat, log)
     fl = None
     if floor:
         fargs, row, n, static = last
