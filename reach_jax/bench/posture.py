@@ -293,7 +293,8 @@ def _refine_rows(batches, robot, r, tab, T_all, dt, repeat, log) -> list[Row]:
             if host_fallback():
                 ts, out, first = time_eager(lambda T=T, m=mode: select_postures(T, 0.04, robot, table=tab, refine=m),
                                             repeat)  # fmt: skip
-                compile_s, label = first - min(ts), f"select_postures (full, refine={mode}) eager"
+                # no compile where no lane needed the refinement (first − fastest is then timing noise)
+                compile_s, label = max(first - min(ts), 0.0), f"select_postures (full, refine={mode}) eager"
             else:
                 ik = resolve_method(ArmIKOptions(), robot.arm)
                 static = dict(hand="right", options=SolverOptions(), ik_options=ik, mm_rtol=MM_RTOL, reach="band",
