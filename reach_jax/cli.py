@@ -173,6 +173,8 @@ def _options(args):
         raise CLIError(f"--payload must be a finite mass ≥ 0 kg, got {args.payload:g}")
     if not np.isfinite(args.energy_weight) or args.energy_weight < 0:
         raise CLIError(f"--energy-weight must be a finite number ≥ 0, got {args.energy_weight:g}")
+    if args.refine != "off" and args.objective != "displacement":
+        raise CLIError(f"--refine {args.refine} needs --objective displacement, not {args.objective}")
     if args.objective == "displacement" and args.payload:
         note("--payload only changes the posture with --objective energy or weighted")
     if args.energy_measure == "signed" and args.objective == "energy":
@@ -303,6 +305,7 @@ def _record(target, sol, i, args, energy=float("nan")) -> dict:
         "hand_error_m": f(sol.hand_error[i])[0],
         "iterations": int(sol.iterations[i]),
         "objective": args.objective,
+        "refine": args.refine,
         "payload_kg": args.payload,
         "energy_measure": args.energy_measure,
         "energy": None if not np.isfinite(energy) else float(energy),

@@ -74,6 +74,7 @@ class RefineOptions:
     arm_starts: int = 8
 
     def __post_init__(self):
+        object.__setattr__(self, "rounds", tuple(float(v) for v in self.rounds))  # hashable: a static jit argument
         r = functools.partial(in_range, "RefineOptions")
         r("iters", self.iters, 1, integer=True)
         r("polish", self.polish, 1, integer=True)

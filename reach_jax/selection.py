@@ -18,14 +18,14 @@ import numpy as np
 
 from reach_jax import sharding
 from reach_jax import validate as V
-from reach_jax.arm import ArmIKOptions, reach_rotation, resolve_method, seed_configs, solve_arm
+from reach_jax.arm import ArmIKOptions, resolve_method, seed_configs, solve_arm
 from reach_jax.errors import InvalidParameterError, ShapeError, UnknownNameError
 from reach_jax.implicit import attach
-from reach_jax.kinematics import pelvis_rotation, rot_xyz, shoulder_position
+from reach_jax.kinematics import shoulder_position
 from reach_jax.linalg import full_precision
 from reach_jax.posture import energy_term, total_objective
 from reach_jax.refine import MODES as REFINE_MODES
-from reach_jax.refine import RefineOptions, refine_best
+from reach_jax.refine import RefineOptions, refine_best, target_pose
 from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
 from reach_jax.sharding import Devices
 from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis, needs_fallback
@@ -198,12 +198,9 @@ def solve_pelvis_one(
 @full_precision
 def _arm(target, theta, rpy, l0, table: ReachTable, robot: HumanoidModel, hand: str, ik: ArmIKOptions):
     """Arm IK at the selected pelvis posture, in the torso frame. Returns (q, reached, mm, pos_err)."""
-    P = shoulder_position(theta, robot, hand)
-    R_P = pelvis_rotation(theta)
-    T_local = R_P.T @ (target - P)
+    T_local, R_target = target_pose(theta, target, rpy, robot, hand)
     dist = jnp.linalg.norm(T_local)
     u = T_local / jnp.where(dist > 0, dist, 1.0)
-    R_target = reach_rotation(u) @ rot_xyz(rpy)
     arm = jax.tree_util.tree_map(lambda x: jnp.asarray(x, theta.dtype), robot.arm_for(hand))
     q, reached, mm, err = solve_arm(T_local, R_target, lambda: seed_configs(nearest_q(table, rpy, l0), u), arm, ik)
     return q, reached, mm, jnp.linalg.norm(err[:3])
@@ -526,7 +523,8 @@ def _take_refined(sol: PostureSolution, out: dict, targets, theta0, weights, rob
 
 def _refine_on_host(sol: PostureSolution, args, robot, hand, mode, options, ik_options, mm_rtol):
     """The refinement of the lanes that need it only (all finite lanes for "all"), compacted into chunks of
-    one size per lane count (a power of two, at least 64, at most _FALLBACK_CHUNK)."""
+    _FALLBACK_CHUNK lanes and a last one of the next power of two (at least 64) of the lanes left, so that
+    padding costs at most as much as the lanes themselves and few sizes are ever compiled."""
     status = np.asarray(sol.status)
     lanes = status != Status.NONFINITE_INPUT
     if mode == "failed":
@@ -534,11 +532,11 @@ def _refine_on_host(sol: PostureSolution, args, robot, hand, mode, options, ik_o
     ids = np.nonzero(lanes)[0]
     if ids.size == 0:
         return sol
-    chunk = int(min(_FALLBACK_CHUNK, max(64, 1 << int(np.ceil(np.log2(ids.size))))))
     host = [np.asarray(a) for a in args[:5]] + [np.asarray(sol.theta), np.asarray(sol.q_arm)]
     outs = []
-    for s in range(0, ids.size, chunk):
-        part = ids[s : s + chunk]
+    for s in range(0, ids.size, _FALLBACK_CHUNK):
+        part = ids[s : s + _FALLBACK_CHUNK]
+        chunk = min(_FALLBACK_CHUNK, max(64, 1 << int(np.ceil(np.log2(part.size)))))
         idx = np.concatenate([part, np.full(chunk - part.size, part[0])])
         out = _refine_batch(*[jnp.asarray(a[idx]) for a in host], robot, hand, options, ik_options, mm_rtol)
         outs.append(jax.tree_util.tree_map(lambda v, k=part.size: np.asarray(v)[:k], out))
@@ -786,9 +784,10 @@ def select_postures(
             for ``robot``'s arm: the closed form on an S-R-S arm (DRC-Hubo's), else the iterative IK.
         refine: beyond the paper, the joint refinement of pelvis and arm (:mod:`reach_jax.refine`): "off"
             (default: the two stages alone), "failed" (the lanes the two stages leave without a valid answer,
-            but a finite input), or "all" (every lane; the refined posture is kept where it is valid and
-            lower). A kept lane has status ``REFINED``. On the CPU only the lanes refined run it; on an
-            accelerator or under a user's jit every lane does. Displacement objective only.
+            but a finite input), or "all" (every lane; the refined posture is kept where it is valid and the
+            two stages failed or it is lower). A kept lane has status ``REFINED``. On the CPU only the
+            lanes refined run it; on an accelerator or under a user's jit every lane does. Displacement
+            objective only.
         refine_options: :class:`~reach_jax.refine.RefineOptions`.
     """
     check_hand(hand)

@@ -34,8 +34,8 @@ class Status(enum.IntEnum):
     """The hand is on the target but the achieved manipulability is below mm_des − tolerance."""
     REFINED = 9
     """A valid posture from the joint refinement of pelvis and arm (``select_postures(refine=...)``):
-    hand on the target, MM ≥ mm_des − tolerance, within every bound (checked); a local minimum of the
-    refinement's penalty problem, not certified by the KKT test."""
+    hand on the target and MM ≥ mm_des − tolerance (checked), within every bound (by projection); a local
+    minimum of the refinement's penalty problem, not certified by the KKT test."""
 
     @property
     def meaning(self) -> str:

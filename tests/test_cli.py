@@ -433,3 +433,13 @@ def test_every_option_has_help_and_names_are_fixed_choices():
             if "--hand" in a.option_strings:
                 assert tuple(a.choices) == ("right", "left"), cmd
     assert not missing, f"options without help: {missing}"
+
+
+def test_solve_refine_flag(capsys, table_file):
+    """--refine reaches select_postures and the JSON record; with an energy objective it is refused before work."""
+    rc, out, err = _run(capsys, "solve", "--target", "0.4", "-0.3", "1.0", "--mm", "0.04", "--table", str(table_file),
+                        "--refine", "failed", "--json")  # fmt: skip
+    assert rc == 0, err
+    assert json.loads(out)["refine"] == "failed"
+    rc, out, err = _run(capsys, "solve", "--target", "0.4", "-0.3", "1.0", "--refine", "all", "--objective", "energy")
+    assert rc == 2 and "--refine all needs --objective displacement" in err and out == ""

@@ -147,7 +147,7 @@ def test_fingerprint_has_no_machine_path():
     assert r.fingerprint() != rj.drc_hubo().fingerprint()
 
 
-def _squat(m, source, height):
+def _squat(m, source, height, x0=None):
     """(hip, knee, ankle) right-leg angles of a squat in MuJoCo with the hip-pitch anchor above the ankle's, the
     foot as flat as at the reference pose and the hip ``height`` (m) above the sole; and the fit's residual."""
     from scipy.optimize import least_squares
@@ -171,7 +171,8 @@ def _squat(m, source, height):
         z = d.site_xmat[sole].reshape(3, 3)[:, 2]
         return [ankle[0] - hip[0], z[0] - flat[0], hip[2] - d.site_xpos[sole][2] - height]
 
-    sol = least_squares(res, np.array([-0.8, 1.6, -0.8]) * np.sign(m.jnt_range[ids[1]][1]), xtol=1e-14, ftol=1e-14)
+    x0 = np.array([-0.8, 1.6, -0.8]) * np.sign(m.jnt_range[ids[1]][1]) if x0 is None else x0
+    sol = least_squares(res, x0, xtol=1e-14, ftol=1e-14)
     return sol.x, ids, float(np.max(np.abs(sol.fun)))
 
 
@@ -186,6 +187,6 @@ def test_height_bound_is_the_deepest_flat_footed_squat(robot):
         return all(m.jnt_range[i][0] - slack <= v <= m.jnt_range[i][1] + slack for v, i in zip(x, ids))
 
     x, ids, fit = _squat(m, source, deepest)
-    assert fit < 1e-6 and within(x[1:], ids[1:], 1e-3), (x, fit)
-    x, ids, fit = _squat(m, source, deepest - 0.01)
-    assert fit < 1e-6 and not within(x[1:], ids[1:], 0.0), (x, fit)
+    assert fit < 1e-6 and within(x, ids, 1e-3), (x, fit)
+    y, ids, fit = _squat(m, source, deepest - 0.01, x0=x)  # the same branch, 1 cm deeper
+    assert fit < 1e-6 and not within(y, ids, 0.0) and np.max(np.abs(y - x)) < 0.3, (x, y, fit)

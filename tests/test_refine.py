@@ -30,17 +30,14 @@ def test_refined_status_is_a_valid_answer():
 def test_refine_from_a_feasible_posture_stays_feasible_and_no_higher(robot):
     """From witness postures of targets reachable by construction: still valid by the oracle's check, and the
     objective no higher than the witness' (the refinement only descends)."""
-    jax.config.update("jax_enable_x64", True)
-    try:
-        rng = np.random.default_rng(3)
-        T, th, q = O.constructed_targets(robot, 12, 0.05, rng)
-        mm_des = 0.04
-        r64 = robot.astype(np.float64)
-        f = jax.jit(jax.vmap(lambda t, a, b: RF.refine_best(t, mm_des, jnp.zeros(3), a, b, jnp.zeros(3), jnp.ones(3),
-                                                             r64)))  # fmt: skip
-        out = jax.tree_util.tree_map(np.asarray, f(jnp.asarray(T), jnp.asarray(th), jnp.asarray(q)))
-    finally:
-        jax.config.update("jax_enable_x64", False)
+    assert jax.config.jax_enable_x64  # conftest: float64 for the whole session
+    rng = np.random.default_rng(3)
+    T, th, q = O.constructed_targets(robot, 12, 0.05, rng)
+    mm_des = 0.04
+    r64 = robot.astype(np.float64)
+    f = jax.jit(jax.vmap(lambda t, a, b: RF.refine_best(t, mm_des, jnp.zeros(3), a, b, jnp.zeros(3), jnp.ones(3),
+                                                         r64)))  # fmt: skip
+    out = jax.tree_util.tree_map(np.asarray, f(jnp.asarray(T), jnp.asarray(th), jnp.asarray(q)))
     chk = O.check_postures(out["theta"], out["q"], T, mm_des * (1 - MM_RTOL), robot)
     assert out["valid"].all() and chk["ok"].all(), (out["valid"], chk)
     assert np.all(out["objective"] <= np.sum(th**2, 1) + 1e-9), (out["objective"], np.sum(th**2, 1))
@@ -58,14 +55,17 @@ def test_refine_bad_input_raises():
 
 @pytest.mark.slow
 def test_refine_under_a_users_jit_matches_the_eager_call(robot):
-    """The in-lane program (every lane refined, kept where the two stages fail) gives the eager call's statuses."""
+    """The in-lane program (every lane refined) gives the eager call's answers (refined lanes compacted there);
+    ``refine="all"``, so that lanes are refined (REFINED where lower than the two stages)."""
     rng = np.random.default_rng(5)
     T = O.box_targets(24, rng).astype(np.float32)
-    eager = rj.select_postures(T, 0.04, robot, refine="failed")
-    traced = jax.jit(lambda t: rj.select_postures(t, 0.04, robot, refine="failed"))(jnp.asarray(T))
+    eager = rj.select_postures(T, 0.04, robot, refine="all")
+    traced = jax.jit(lambda t: rj.select_postures(t, 0.04, robot, refine="all"))(jnp.asarray(T))
+    assert np.any(np.asarray(eager.status) == rj.Status.REFINED), eager.summary()
     np.testing.assert_array_equal(np.asarray(eager.ok), np.asarray(traced.ok))
     both = np.asarray(eager.ok)
-    np.testing.assert_allclose(np.asarray(eager.theta)[both], np.asarray(traced.theta)[both], atol=2e-3)
+    obj = [np.sum(np.asarray(s.theta)[both] ** 2, 1) for s in (eager, traced)]
+    np.testing.assert_allclose(obj[0], obj[1], atol=1e-4)  # the same minima (a near tie may pick the other answer)
 
 
 @pytest.mark.slow

@@ -232,8 +232,9 @@ def _leg_bounds(m, source: MjcfSource, theta01: float, margin: float, n: int = 2
     """θ1 range (m): the hip heights of flat-footed squats of the right leg within its joint ranges (module
     docstring), less ``margin`` at both ends.
 
-    For ``n`` knee angles over the knee's range, Gauss–Newton on MuJoCo's kinematics (the root held at the
-    reference pose, finite-difference Jacobian, warm-started along the sweep) finds the hip-pitch and
+    For ``n`` knee angles over the knee's range (outwards from the reference angle both ways), Gauss–Newton
+    on MuJoCo's kinematics (the root held at the reference pose, finite-difference Jacobian, warm-started
+    along the sweep) finds the hip-pitch and
     ankle-pitch angles that put the ankle's anchor below the hip's and keep the sole as flat as at the
     reference pose; the squat counts where both angles are within their ranges. The geometry is MuJoCo's
     own, so offset or tilted joint axes (Apollo's) and a knee whose zero is not straight (the G1's) are
@@ -262,9 +263,14 @@ def _leg_bounds(m, source: MjcfSource, theta01: float, margin: float, n: int = 2
         return m.jnt_range[i] if m.jnt_limited[i] else np.array([-np.pi, np.pi])
 
     k_lo, k_hi = rng(ids[1])
-    ha = np.array([q_ref[adr[0]], q_ref[adr[2]]], np.float64)
+    k_ref = float(np.clip(q_ref[adr[1]], k_lo, k_hi))
     heights = []
-    for k in np.linspace(max(k_lo, 0.0) if k_hi > 0 else k_lo, k_hi if k_hi > 0 else min(k_hi, 0.0), n):
+    # outwards from the reference knee angle to either end of its range, each way warm-started at the reference
+    m_hi = max(2, int(round(n * (k_hi - k_ref) / max(k_hi - k_lo, 1e-9))))
+    sweeps = [np.linspace(k_ref, k_hi, m_hi), np.linspace(k_ref, k_lo, max(2, n - m_hi))]
+    for k in (k for sweep in sweeps for k in sweep):
+        if k == k_ref:
+            ha = np.array([q_ref[adr[0]], q_ref[adr[2]]], np.float64)
         for _ in range(20):
             r, h = at([ha[0], k, ha[1]])
             if np.max(np.abs(r)) < 1e-10:

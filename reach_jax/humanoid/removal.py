@@ -90,6 +90,12 @@ class RemovalOptions:
     foot_tol: float = 0.01
     crouch: float | None = 0.015
 
+    def __post_init__(self):
+        if self.crouch is not None and not self.crouch > 0:
+            from reach_jax.errors import InvalidParameterError
+
+            raise InvalidParameterError(f"RemovalOptions.crouch: expected None or > 0 m, got {self.crouch!r}")
+
     @property
     def duration(self) -> float:
         return self.settle + 7 * self.segment
