@@ -60,10 +60,10 @@ class RefineOptions:
         polish: damped-least-squares iterations on the pose alone at the final Θ.
         arm_starts: starts besides the given one (:func:`refine_best`): the given Θ with arm postures
             spread over the middle half of the joint ranges (a Halton sequence). On the G1's 96 key
-            postures of the removal grid (``refine="failed"``): 88 valid with 8 spread starts, of the 90
-            the independent full-posture optimiser (tests/oracle_full.py) solves, against 64 from the two
-            stages alone; from the two-stage arm alone, 13 of 33 failed lanes were rescued (measured with
-            the earlier, shallower height bound).
+            postures of the removal grid (``refine="failed"``, the whole squat range as θ1's bound): 88
+            valid with 8 spread starts, of the 90 the independent full-posture optimiser
+            (tests/oracle_full.py) solves, against 64 from the two stages alone; from the two-stage arm
+            alone, 13 of 33 failed lanes were rescued (with a slightly shallower bound).
     """
 
     rounds: tuple[float, ...] = (10.0, 100.0, 1000.0)

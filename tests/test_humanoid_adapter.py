@@ -180,8 +180,14 @@ def test_height_bound_is_the_deepest_flat_footed_squat(robot):
     """θ1's lower bound (less its margin) is the deepest squat MuJoCo's legs make with the foot flat and the hip
     above the ankle, within the knee and ankle-pitch ranges; 1 cm deeper leaves a range (so neither the old
     plantarflexion side of the ankle range, far too shallow, nor a bound too deep passes)."""
+    from reach_jax.humanoid.adapter import SQUAT_DEPTH, from_mjcf
+
     r, source, m = robot
-    deepest = float(r.theta01 + r.theta_min[0]) - 0.03  # hip above the sole; from_mjcf's default height_margin
+    full = from_mjcf(source, squat_depth=1.0).astype(np.float64)  # the whole squat range
+    lo, hi = float(full.theta_min[0]), float(full.theta_max[0])
+    assert float(r.theta_max[0]) == pytest.approx(hi, abs=1e-9)
+    assert float(r.theta_min[0]) == pytest.approx(hi - SQUAT_DEPTH * (hi - lo), abs=1e-9)  # the presets' share
+    deepest = float(r.theta01) + lo - 0.03  # hip above the sole; from_mjcf's default height_margin
 
     def within(x, ids, slack):
         return all(m.jnt_range[i][0] - slack <= v <= m.jnt_range[i][1] + slack for v, i in zip(x, ids))

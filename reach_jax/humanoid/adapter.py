@@ -297,6 +297,18 @@ def _joint_range(m, name: str | None, default: tuple[float, float]) -> tuple[flo
     return tuple(m.jnt_range[i]) if m.jnt_limited[i] else default
 
 
+SQUAT_DEPTH = 0.12
+"""The share of the flat-footed squat's height range (from the top) that θ1 may use by default.
+
+The squat keeps the hip above the ankle. A posture that also pitches the torso needs the hips further
+back over the feet for its COM, which the ankle's range does not allow deep in the squat: the simplified
+model's box of Θ bounds is not the whole body's feasible set. On the 12 G1 postures of
+tests/test_humanoid_whole_body.py (pitch up to the 0.9 rad bound), the whole-body IK kept every foot
+within 1.4 mm at 12 % (θ1 ∈ [−0.036, −0.020] m); at 25 % a posture with θ2 = 0.9 left a foot 9 mm off,
+at 50 % 20 mm, at the full depth (θ1 down to −0.157 m) 41 mm. Pass ``squat_depth`` (and narrower
+``pitch_limits``) for deeper crouches."""
+
+
 def from_mjcf(
     source: MjcfSource,
     *,
@@ -305,6 +317,7 @@ def from_mjcf(
     yaw_limits: tuple[float, float] = (-1.5, 1.5),
     waist_yaw: str | None = None,
     height_margin: float = 0.03,
+    squat_depth: float = SQUAT_DEPTH,
 ) -> HumanoidModel:
     """The simplified model (paper Fig. 2) of an MJCF humanoid, derived with MuJoCo's kinematics.
 
@@ -316,6 +329,7 @@ def from_mjcf(
         yaw_limits: θ3 range (rad), intersected with ``waist_yaw``'s range.
         waist_yaw: the waist-yaw joint, whose range bounds θ3 (``None``: no joint bound).
         height_margin: kept from the straight-knee and deepest-squat heights (m).
+        squat_depth: the share of that height range θ1 may use, from the top (:data:`SQUAT_DEPTH`).
 
     Returns:
         A validated :class:`HumanoidModel` whose ``source`` is ``source``.
@@ -331,6 +345,7 @@ def from_mjcf(
     if d12 <= 0:
         raise InvalidParameterError(f"the right shoulder is not on the right (y = {first[1]:.3f} m): check arm_right")
     lo1, hi1 = _leg_bounds(m, source, theta01, height_margin)
+    lo1 = hi1 - squat_depth * (hi1 - lo1)
     wy = _joint_range(m, waist_yaw, yaw_limits)
     theta_min = np.array([lo1, pitch_limits[0], max(yaw_limits[0], wy[0])])
     theta_max = np.array([hi1, pitch_limits[1], min(yaw_limits[1], wy[1])])

@@ -74,9 +74,9 @@ class RemovalOptions:
         foot_tol: largest sole lift or slip that still counts as a success (m).
         crouch: how far below the robot's highest stance (θ1's upper bound) the key postures may lower the
             pelvis (m); None: the robot's own θ1 range. The controller, the feedforward and the tests of the
-            sequence were tuned with the adapter's earlier θ1 range, 15 mm wide; with the G1's full range
-            (MuJoCo's flat-footed squats, 14 cm) the key postures crouch to the bound, and the 3 kg test box
-            slipped the feet 2–3 cm (issue 20 revisits the sequence).
+            sequence were tuned with the adapter's earlier θ1 range, 15 mm wide (the G1 preset's is now 16 mm,
+            :data:`~reach_jax.humanoid.adapter.SQUAT_DEPTH`); with the whole flat-footed squat range (14 cm) the
+            key postures crouched to the bound, and the 3 kg test box slipped the feet 2–3 cm (issue 20).
     """
 
     segment: float = 1.5
@@ -295,9 +295,9 @@ def key_postures(sim: RemovalSim, grip, box_mass=0.0, table=None, progress: bool
     stance = stance_limited(robot, sim.options.crouch)
     table = dataclasses.replace(table, robot_key=stance.fingerprint())  # the same arm, so the same table
     # the paper's distance and non-valid keys posed too: the removal sequence as tuned (issue 20 revisits both);
-    # keys the two stages miss are refined jointly. On the 16-position grid of benchmarks/humanoid_removal.py,
-    # within the tuned stance (crouch 15 mm): 41 of 96 keys valid without, 63 with; with the G1's full θ1
-    # range 64 and 88, of the 90 the independent full-posture optimiser solves (tests/test_refine.py)
+    # keys the two stages miss are refined jointly. On the 16-position grid of benchmarks/humanoid_removal.py:
+    # 41 of 96 keys valid without, 63 with, of the 66 the independent full-posture optimiser solves
+    # (tests/test_refine.py); with the G1's whole flat-footed squat range (squat_depth=1) 64 and 88 of 90
     sol = rj.select_postures(tg, mm_des, stance, sim.hand, table=table, invalid="keep", reach="paper", refine="failed")
     load = (np.asarray(LOADED[1:])[None, :] * np.broadcast_to(np.asarray(box_mass, np.float32), (n,))[:, None]).ravel()
     wb = whole_body_posture(robot, sol.theta, sol.q_arm, tg, sim.hand, payload=load.astype(np.float32))
