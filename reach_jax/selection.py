@@ -469,6 +469,9 @@ def _solve_pelvis_batch(targets, l0, theta0, weights, payload, robot, hand, opti
     return _mask_invalid(jax.vmap(one)(targets, l0, theta0, weights, payload))
 
 
+_LANE_FIELDS = ("theta", "lam", "l0", "status", "iterations", "kkt", "q_arm", "mm", "hand_error")
+"""The per-lane fields of a single-hand PostureSolution, as the host paths write lanes back."""
+
 _SELECT_STATIC = ("hand", "options", "ik_options", "mm_rtol", "invalid", "reach", "refine", "refine_options")
 
 
@@ -545,7 +548,7 @@ def _refine_on_host(sol: PostureSolution, args, robot, hand, mode, options, ik_o
     a = [jnp.asarray(np.asarray(x)[ids]) for x in (args[0], args[3], args[4])]
     new = _take_refined(part_sol, jax.tree_util.tree_map(jnp.asarray, out), a[0], a[1], a[2], robot, hand, mode)
     full = jax.tree_util.tree_map(np.array, sol)
-    for name in ("theta", "lam", "l0", "status", "iterations", "kkt", "q_arm", "mm", "hand_error"):
+    for name in _LANE_FIELDS:
         getattr(full, name)[ids] = np.asarray(getattr(new, name))
     return jax.tree_util.tree_map(jnp.asarray, full)
 
@@ -598,7 +601,7 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
                 *[jnp.asarray(a[idx]) for a in host], jnp.asarray(state[0][idx]), jnp.asarray(state[1][idx]), *static
             )  # fmt: skip
             k = ids.size
-            for name in ("theta", "lam", "l0", "status", "iterations", "kkt", "q_arm", "mm", "hand_error"):
+            for name in _LANE_FIELDS:
                 getattr(out, name)[ids] = np.asarray(getattr(alt, name))[:k]
             for j in range(3):
                 state[j][ids] = np.asarray(st[j])[:k]
@@ -799,7 +802,8 @@ def select_postures(
         raise UnknownNameError(f"refine: {refine!r} is not one of {REFINE_MODES}")
     if refine != "off" and options is not None and options.objective != "displacement":
         raise InvalidParameterError(f"refine={refine!r} needs the displacement objective, not {options.objective!r}")
-    refine_options = refine_options or RefineOptions()
+    # unused when off: the default, so that the compiled program is keyed by what it runs
+    refine_options = RefineOptions() if refine == "off" or refine_options is None else refine_options
     sharding.resolve_devices(devices)
     base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
     robot, t, n, th0, w, dtype = _common(targets, theta0, weights, base, mm_des)
