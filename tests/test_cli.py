@@ -297,14 +297,17 @@ OUTPUTS = [
     ("motion", "--plot", ["motion", "--target", "0.3", "-0.3", "0.5"], "_motion"),
     ("table", "--out", ["table"], "_table"),
     ("bench", "--save", ["bench", "posture"], "_bench"),
+    ("bench", "--plot", ["bench", "posture"], "_bench"),
     ("balance", "--plot", ["balance"], "balance"),
     ("tune", "--out", ["tune"], "tune"),
     ("humanoid", "--render", ["humanoid", "--target", "0.3", "-0.15", "0.5"], "humanoid_cmd"),
     ("remove-obstacle", "--video", ["remove-obstacle", "--at", "0.3", "-0.1"], "remove_cmd"),
+    ("remove-obstacle", "--frame", ["remove-obstacle", "--at", "0.3", "-0.1"], "remove_cmd"),
+    ("remove-obstacle", "--plot", ["remove-obstacle", "--at", "0.3", "-0.1"], "remove_cmd"),
 ]
 
 
-@pytest.mark.parametrize("cmd, flag, argv, handler", OUTPUTS, ids=[o[0] for o in OUTPUTS])
+@pytest.mark.parametrize("cmd, flag, argv, handler", OUTPUTS, ids=[f"{o[0]}{o[1]}" for o in OUTPUTS])
 def test_output_into_missing_folder_fails_before_work(capsys, tmp_path, monkeypatch, cmd, flag, argv, handler):
     """A file to write in a folder that does not exist is refused in one line before any work starts."""
     from reach_jax import _cli_balance, _cli_humanoid, cli
@@ -320,6 +323,29 @@ def test_output_into_missing_folder_fails_before_work(capsys, tmp_path, monkeypa
     assert rc == 2 and out == ""
     assert err.startswith("reach-jax: error:") and err.count("\n") == 1
     assert f"{flag} {path}: folder" in err and "does not exist" in err
+
+
+INPUT_OPTIONS = {"targets", "gains", "table"}  # files the commands read
+
+
+def test_every_file_option_is_checked_before_work():
+    """Each path option of each command is an input, or an output checked by ``_check_outputs`` and covered by
+    ``OUTPUTS`` above: a new output flag cannot skip the check unnoticed."""
+    import argparse
+    import pathlib
+
+    from reach_jax import cli
+
+    sub = next(a for a in cli._parser()._actions if isinstance(a, argparse._SubParsersAction))
+    outputs = set()
+    for cmd, parser in sub.choices.items():
+        for a in parser._actions:
+            if a.type is pathlib.Path:
+                name = a.dest
+                assert name in INPUT_OPTIONS or name in cli.OUTPUT_OPTIONS, (cmd, name)
+                if name not in INPUT_OPTIONS:
+                    outputs.add((cmd, "--" + name))
+    assert outputs <= {(o[0], o[1]) for o in OUTPUTS}, outputs - {(o[0], o[1]) for o in OUTPUTS}
 
 
 def test_output_is_a_folder(capsys, tmp_path, table_file):

@@ -83,7 +83,15 @@ def test_github_anchor():
 def test_derivations_doc_exists():
     doc = ROOT / DOC
     assert doc.is_file(), f"{DOC} is missing"
-    assert len(heading_anchors(doc.read_text(encoding="utf-8"))) > 10
+    anchors = heading_anchors(doc.read_text(encoding="utf-8"))
+    assert len(anchors) > 10
+    # what a user of the project needs from it: the frames, the parameters with their sources, both halves
+    assert {"frames", "posture-selection", "balancing-controller", "drc-hubo-default-parameters"} <= anchors
+
+
+def test_readme_links_the_derivations():
+    readme = _read("README.md").decode("utf-8")
+    assert f"]({DOC}" in readme, f"README.md does not link {DOC}"
 
 
 def test_no_file_mentions_private_notes():

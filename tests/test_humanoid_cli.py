@@ -51,3 +51,27 @@ def test_humanoid_unknown_robot_is_an_argparse_error(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["humanoid", "--robot", "talos", "--target", "0", "0", "0"])
     assert e.value.code == 2
+
+
+def test_remove_obstacle_json_is_strict_json(capsys, monkeypatch):
+    """``remove-obstacle --json`` prints one strict JSON document on stdout, a diverged run's NaN metrics as null,
+    and exits 1 when the box was not removed (the rollout is stubbed: the command's output path is under test)."""
+    from types import SimpleNamespace
+
+    from reach_jax.humanoid import removal
+
+    nan = float("nan")
+    res = SimpleNamespace(success=np.array([False]), fell=np.array([True]), diverged=np.array([True]),
+                          box_final=np.array([[0.3, -0.1, nan]]), lifted=np.array([nan]),
+                          peak_zmp_margin=np.array([nan]), max_foot_lift=np.array([nan]), max_slip=np.array([nan]),
+                          keys=SimpleNamespace(status=np.array([[0, 0, 1, 1, 0, 0]])))  # fmt: skip
+    monkeypatch.setattr(removal, "make_sim", lambda *a, **k: None)
+    monkeypatch.setattr(removal, "named_controller", lambda *a, **k: None)
+    monkeypatch.setattr(removal, "remove_obstacles", lambda *a, **k: res)
+    rc = cli.main(["remove-obstacle", "--robot", "g1", "--at", "0.3", "-0.1", "--json"])
+    out = capsys.readouterr().out
+    doc = json.loads(out)  # the whole of stdout, nothing before or after it
+    assert rc == 1
+    assert doc["diverged"] is True and doc["success"] is False
+    assert doc["box_lifted_m"] is None and doc["box_final_m"][2] is None
+    assert doc["key_status"] == [0, 0, 1, 1, 0, 0]
