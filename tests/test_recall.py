@@ -217,3 +217,28 @@ def test_select_postures_recall_004(robot, recall_set, oracle, selected):
 def test_select_postures_refined_recall(robot, recall_set, oracle, selected, mm):
     """With the joint refinement of the lanes the two stages miss (``refine="failed"``)."""
     _recall(mm, robot, recall_set, oracle, selected, "failed")
+
+
+@pytest.mark.slow
+def test_joint_refinement_closes_the_objective_gap(robot, recall_set, oracle, selected):
+    """Goal 9: ``refine="all"`` lowers the gap Σθ²(reach_jax) − Σθ²(oracle) on the lanes both answer, against
+    the two stages alone; both are measured here, by the oracle's kinematics (run with ``-s`` for the figures)."""
+    mm = max(MM_VALUES)
+    T = np.asarray(recall_set[0], np.float64)
+    sol = rj.select_postures(T, mm, robot, refine="all")
+    s = dict(ok=np.asarray(sol.ok), status=np.asarray(sol.status), theta=np.asarray(sol.theta),
+             q=np.asarray(sol.q_arm))  # fmt: skip
+    c_all = O.compare(s["ok"], s["status"], s["theta"], s["q"], T, mm, robot, oracle[mm], _mm_rtol(), _name)
+    c_off = _comparison(mm, robot, recall_set, oracle, selected, "off")
+    assert len(c_all["bad"]) == 0, f"refine='all': {len(c_all['bad'])} valid lanes fail the oracle's check"
+    assert c_all["recall"] >= c_off["recall"]
+    both = np.intersect1d(c_all["gap_idx"], c_off["gap_idx"])
+    g_all = c_all["gap"][np.searchsorted(c_all["gap_idx"], both)]
+    g_off = c_off["gap"][np.searchsorted(c_off["gap_idx"], both)]
+    q = (50, 95)
+    p_off, p_all = np.percentile(g_off, q), np.percentile(g_all, q)
+    print(f"\nobjective gap to the oracle on {len(both)} lanes (median, 95th percentile): two stages "
+          f"{p_off[0]:.2e}, {p_off[1]:.2e}; refine='all' {p_all[0]:.2e}, {p_all[1]:.2e}; lanes refined "
+          f"{np.mean(s['status'] == rj.Status.REFINED):.1%}")  # fmt: skip
+    assert np.all(g_all <= g_off + 1e-9), "refine='all' keeps the lower valid answer: never above the two stages"
+    assert p_all[1] < 0.5 * p_off[1] and p_all[0] <= p_off[0], (p_off, p_all)
