@@ -345,7 +345,8 @@ def test_every_file_option_is_checked_before_work():
                 assert name in INPUT_OPTIONS or name in cli.OUTPUT_OPTIONS, (cmd, name)
                 if name not in INPUT_OPTIONS:
                     outputs.add((cmd, "--" + name))
-    assert outputs <= {(o[0], o[1]) for o in OUTPUTS}, outputs - {(o[0], o[1]) for o in OUTPUTS}
+    covered = {o[:2] for o in OUTPUTS}
+    assert outputs <= covered, outputs - covered
 
 
 def test_output_is_a_folder(capsys, tmp_path, table_file):
