@@ -134,6 +134,9 @@ def test_from_mjcf_bad_names_raise():
         rj.HumanoidModel.from_mjcf(dataclasses.replace(source, path="missing.xml"))
     with pytest.raises(rj.UnknownNameError, match="keyframe"):
         rj.HumanoidModel.from_mjcf(dataclasses.replace(source, keyframe="nope"))
+    for depth in (0.0, -0.5, 1.5, float("nan")):
+        with pytest.raises(rj.InvalidParameterError, match="squat_depth"):
+            rj.HumanoidModel.from_mjcf(source, squat_depth=depth)
 
 
 def test_fingerprint_has_no_machine_path():

@@ -334,6 +334,8 @@ def from_mjcf(
     Returns:
         A validated :class:`HumanoidModel` whose ``source`` is ``source``.
     """
+    if not 0.0 < squat_depth <= 1.0:  # above 1 the bound would lie below the deepest flat-footed squat found
+        raise InvalidParameterError(f"squat_depth must be in (0, 1], got {squat_depth!r}")
     path = Path(source.path)
     if not path.is_file():
         raise InvalidParameterError(f"no MJCF file at {source.path!r}")
