@@ -129,6 +129,18 @@ def keep(values, one):
     return [v / one for v in values]
 
 
+def one_like(x):
+    """A runtime 1 of ``x``'s shape and dtype for :func:`keep` (NaN where ``x`` is NaN).
+
+    The 1 must have the kept values' full shape: XLA rewrites a division by a broadcast
+    into a multiplication by its reciprocal, and duplicates that again (in the swivel
+    search a loop-invariant ``one`` kept nothing, and ``one_like`` of the swivel angle
+    ran it 1.6× faster).
+    """
+    x = jnp.asarray(x)
+    return jnp.where(x == x, jnp.ones_like(x), jnp.full_like(x, jnp.nan))
+
+
 def _horner(x2, coeffs):
     out = coeffs[-1]
     for c in reversed(coeffs[:-1]):
@@ -164,6 +176,41 @@ def sincos(x):
     s = y * _horner(y2, _SIN64 if wide else _SIN32)
     c = _horner(y2, _COS64 if wide else _COS32)
     return s, sign_c * c
+
+
+# atan(t)/t as a polynomial in t² on |t| ≤ tan(π/8): least-squares fits on Chebyshev nodes (degree 5 and 11),
+# max error of t·P(t²) against NumPy's arctan 2.9e-8 (float32 arithmetic) and 5.6e-17 (float64)
+_ATAN32 = (0.9999999993927113, -0.33333307499233605, 0.1999821094385487, -0.14239984292812527, 0.10572819134093807,
+           -0.060332444740451956)  # fmt: skip
+_ATAN64 = (1.0, -0.33333333333329457, 0.19999999999421336, -0.14285714244047665, 0.11111109389543648,
+           -0.09090864509063809, 0.07691546687372686, -0.0665787340500907, 0.05812995118851048,
+           -0.04892668074403553, 0.03454483698604434, -0.01423004960903117)  # fmt: skip
+
+
+def atan2(y, x):
+    """atan2(y, x) in [−π, π] by reduction to |t| ≤ tan(π/8) and a polynomial.
+
+    XLA's CPU ``atan2`` is not vectorised (about 10 ns an element on the project's
+    CPU, a third of the swivel search's time); this form is a division and
+    multiply-adds. Error (tested against NumPy): ≤ 3e-7 rad in float32, ≤ 1e-15 in
+    float64. The sign of a zero is not read (IEEE's atan2(−0, −1) = −π is π here, the
+    same angle; signbit tests cost 20 % of the swivel search), and subnormals are
+    flushed to zero as XLA's CPU does. NaN in, NaN out. Differentiable away from
+    the origin.
+    """
+    import math
+
+    y, x = jnp.asarray(y), jnp.asarray(x)
+    wide = jnp.finfo(jnp.result_type(y, x)).bits > 32
+    ax, ay = jnp.abs(x), jnp.abs(y)
+    hi, lo = jnp.maximum(ax, ay), jnp.minimum(ax, ay)
+    a = lo / jnp.where(hi > 0, hi, 1.0)  # in [0, 1]
+    far = a > math.tan(math.pi / 8)
+    t = jnp.where(far, (a - 1.0) / (a + 1.0), a)  # atan a = π/4 + atan((a − 1)/(a + 1))
+    r = t * _horner(t * t, _ATAN64 if wide else _ATAN32) + jnp.where(far, math.pi / 4, 0.0)
+    r = jnp.where(ay > ax, math.pi / 2 - r, r)
+    r = jnp.where(x < 0, math.pi - r, r)
+    return jnp.where(y < 0, -r, r)
 
 
 def full_precision(fn):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -30,7 +31,7 @@ import numpy as np
 from jax import lax
 
 from reach_jax.kinematics import arm_fk
-from reach_jax.linalg import full_precision
+from reach_jax.linalg import atan2, full_precision, keep, one_like
 from reach_jax.robot import ArmChain
 from reach_jax.table import is_spherical, wrap_to_limits
 from reach_jax.validate import in_range
@@ -188,13 +189,13 @@ def _euler(R, a1, a2, a3):
     sigma = _dot(a1, _cross(a2, a3))
     s2 = jnp.clip(sigma * _dot(a1, _mv(R, a3)), -1.0, 1.0)
     c2 = jnp.sqrt(jnp.maximum(1.0 - s2 * s2, 0.0))
-    q2 = jnp.arctan2(s2, c2)
+    q2 = atan2(s2, c2)
     y1, x1 = _about(a1, _turn(a2, c2, s2, a3), _mv(R, a3))
-    q1 = jnp.arctan2(y1, x1)  # 0 at the singularity cos q₂ = 0, where only q₁ ± q₃ is determined
+    q1 = atan2(y1, x1)  # 0 at the singularity cos q₂ = 0, where only q₁ ± q₃ is determined
     c1, s1 = _cs((y1, x1))
     # q₃ from what is left, Rot(a₃, q₃) = (Rot(a₁, q₁) Rot(a₂, q₂))ᵀ R: exact also at the singularity
     left = _turn(a2, c2, -s2, _turn(a1, c1, -s1, _mv(R, a1)))
-    q3 = jnp.arctan2(*_about(a3, a1, left))
+    q3 = atan2(*_about(a3, a1, left))
     return ((q1, q2, q3), (q1 + jnp.pi, jnp.pi - q2, q3 + jnp.pi)), (c1, s1)
 
 
@@ -240,22 +241,67 @@ def elbow_angles(d2: jax.Array, arm: ArmChain) -> tuple[jax.Array, jax.Array]:
     return jnp.stack([a, b]), ok
 
 
-def _geometry(R_t, w, psi, q4, A: _Arm):
-    """At (``psi``, ``q4``): the four postures (4 × 7 lanes, unwrapped), and what MM needs: R₁₂₃,
-    R₁₂₃ Rot(a₄, q₄), (cos, sin) of q₁ and q₅ of the first posture."""
+class _Elbow(NamedTuple):
+    """What depends on the elbow angle q₄ alone (hoisted out of the swivel search): Rot(a₄, q₄) and the frame
+    of v(q₄) = o₃ + Rot(a₄, q₄) o₄ (:func:`_frame`)."""
+
+    R4: tuple
+    H: tuple
+
+
+def _elbow_frame(q4, A: _Arm) -> _Elbow:
     R4 = _rot(A.axes[3], q4)
-    v = _add(A.off[3], _mv(R4, A.off[4]))
+    return _Elbow(R4, _frame(_add(A.off[3], _mv(R4, A.off[4]))))
+
+
+def _geometry(R_t, F, c, s, E: _Elbow, A: _Arm, one=None):
+    """At the swivel angle ψ (``c``, ``s`` = cos ψ, sin ψ) on the elbow ``E``: the shoulder and wrist Euler
+    branches (unwrapped), and what MM needs: R₁₂₃, R₁₂₃ Rot(a₄, q₄), (cos, sin) of q₁ and q₅ of the first
+    branches. ``F``: the frame of the shoulder–wrist vector w (:func:`_frame`)."""
+    xw, nw, tw = F
     # R₁₂₃ v̂ = ŵ: R₁₂₃ = F(w) R_x(ψ) F(v)ᵀ, a turn ψ about the shoulder–wrist axis (F's first column)
-    xw, nw, tw = _frame(w)
-    c, s = jnp.cos(psi), jnp.sin(psi)
     G = (xw, _add(_scale(c, nw), _scale(s, tw)), _sub(_scale(c, tw), _scale(s, nw)))  # columns of F(w) R_x(ψ)
-    H = _frame(v)
+    H = E.H
     R123 = tuple(tuple(G[0][i] * H[0][j] + G[1][i] * H[1][j] + G[2][i] * H[2][j] for j in range(3)) for i in range(3))
+    if one is not None:
+        R123 = tuple(tuple(keep(r, one)) for r in R123)
     sh, cs1 = _euler(R123, A.axes[0], A.axes[1], A.axes[2])
-    R1234 = _mm(R123, R4)
-    wr, cs5 = _euler(_mm(_T(R1234), R_t), A.axes[4], A.axes[5], A.axes[6])
-    qs = [list(sh[i]) + [q4] + list(wr[j]) for i in range(2) for j in range(2)]
-    return qs, (R123, R1234, cs1, cs5)
+    R1234 = _mm(R123, E.R4)
+    R567 = _mm(_T(R1234), R_t)
+    if one is not None:
+        R1234 = tuple(tuple(keep(r, one)) for r in R1234)
+        R567 = tuple(tuple(keep(r, one)) for r in R567)
+    wr, cs5 = _euler(R567, A.axes[4], A.axes[5], A.axes[6])
+    return sh, wr, (R123, R1234, cs1, cs5)
+
+
+def _widest(branches, lo, hi, one=None):
+    """Of two Euler branches (each three angles), the one with the wider joint-limit margin, wrapped to the
+    limits ``lo``, ``hi`` (three each): (angles, margin in rad, < 0 outside). ``one``: a runtime 1 to keep the
+    wrapped angles (:func:`reach_jax.linalg.keep`) where they are outputs."""
+    best, best_m = None, None
+    for b in branches:
+        qw = [wrap_to_limits(b[i], lo[i], hi[i]) for i in range(3)]
+        qw = qw if one is None else keep(qw, one)
+        m = functools.reduce(jnp.minimum, [jnp.minimum(qw[i] - lo[i], hi[i] - qw[i]) for i in range(3)])
+        if best is None:
+            best, best_m = qw, m
+        else:
+            better = m > best_m
+            best = [jnp.where(better, x, y) for x, y in zip(qw, best)]
+            best_m = jnp.maximum(m, best_m)
+    return best, best_m
+
+
+def _posture(sh, wr, q4, A: _Arm, one=None):
+    """The widest-margin posture (7 lanes, wrapped) of the four branch pairs and its margin (rad). The margin of a
+    pair is the least of its shoulder's, the elbow's and its wrist's, so the shoulder and wrist branches are
+    chosen apart."""
+    qs, ms = _widest(sh, A.lo[:3], A.hi[:3], one)
+    qw, mw = _widest(wr, A.lo[4:], A.hi[4:], one)
+    q4w = wrap_to_limits(q4, A.lo[3], A.hi[3])
+    m4 = jnp.minimum(q4w - A.lo[3], A.hi[3] - q4w)
+    return qs + [q4w] + qw, jnp.minimum(jnp.minimum(ms, mw), m4)
 
 
 @full_precision
@@ -269,7 +315,8 @@ def swivel_postures(p_target: jax.Array, R_target: jax.Array, psi: jax.Array, q4
     A = _Arm(arm, p_target.dtype)
     p_t, R_t = _vec(p_target), _mat(R_target)
     w = _sub(_sub(p_t, _mv(R_t, A.off[7])), A.off[0])
-    qs, _ = _geometry(R_t, w, psi, q4, A)
+    sh, wr, _ = _geometry(R_t, _frame(w), jnp.cos(psi), jnp.sin(psi), _elbow_frame(q4, A), A)
+    qs = [list(sh[i]) + [q4] + list(wr[j]) for i in range(2) for j in range(2)]
     return jnp.stack([jnp.stack([wrap_to_limits(q[i], A.lo[i], A.hi[i]) for i in range(7)]) for q in qs])
 
 
@@ -325,6 +372,13 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
     golden section within one sample either side of the best sample (on its elbow branch), then one new
     point per iteration. The answer is the best posture evaluated within the limits.
 
+    For speed the loop carries scalars only (ψ, elbow branch, MM, margin) and the posture is rebuilt once
+    at the end; what depends on the elbow branch alone is computed before the loop; the shoulder and wrist
+    branches are chosen apart (:func:`_posture`); values read by several updates are kept
+    (:func:`reach_jax.linalg.keep`) so that XLA's CPU fusion computes them once; and the Euler angles use
+    the polynomial :func:`reach_jax.linalg.atan2`. Together 6.5× the plain form on the CPU, the same
+    postures (benchmarks/RESULTS.md).
+
     Returns ``(q (7,), reached (bool), mm (scalar), err (6,))`` like :func:`reach_jax.arm.arm_ik`:
     ``reached`` when q is within the limits and the pose within ``pos_tol``/``rot_tol`` by forward
     kinematics (:func:`reach_jax.kinematics.arm_fk`); otherwise q is the best posture found (the least
@@ -334,47 +388,41 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
     A = _Arm(arm, dtype)
     p_t, R_t = _vec(p_target), _mat(R_target)
     w = _sub(_sub(p_t, _mv(R_t, A.off[7])), A.off[0])
+    F = _frame(w)
     (e0, e1), dist_ok = _elbow(_dot(w, w), A)
     q4s = jnp.stack([e0, e1])
+    # what depends on the elbow branch alone, once per branch: leaves (2,)
+    elbows = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), _elbow_frame(e0, A), _elbow_frame(e1, A))
     n, pen = options.n_swivel, options.limit_penalty
     h = _TWO_PI / n
 
-    def evaluate(psi, q4):
-        """(mm, margin, q (7,)) at one swivel angle: the branch with the widest limit margin."""
-        raw, geo = _geometry(R_t, w, psi, q4, A)
-        best_q, best_m = None, None
-        for qr in raw:
-            qw = [wrap_to_limits(qr[i], A.lo[i], A.hi[i]) for i in range(7)]
-            m = functools.reduce(jnp.minimum, [jnp.minimum(qw[i] - A.lo[i], A.hi[i] - qw[i]) for i in range(7)])
-            if best_q is None:
-                best_q, best_m = qw, m
-            else:
-                better = m > best_m
-                best_q = [jnp.where(better, x, y) for x, y in zip(qw, best_q)]
-                best_m = jnp.maximum(m, best_m)
-        mm = _srs_mm(*geo, R_t, w, A)
-        return mm, best_m, jnp.stack(best_q)
+    def evaluate(c, s, E, q4):
+        """(mm, margin) at one swivel angle (cos ψ, sin ψ): the branch pair with the widest limit margin."""
+        sh, wr, geo = _geometry(R_t, F, c, s, E, A, one_like(c))
+        # computed once each (linalg.keep): read by every update below, XLA would recompute them in each
+        return keep([_srs_mm(*geo, R_t, w, A), _posture(sh, wr, q4, A)[1]], one_like(c))
 
     def where(c, a, b):
         return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
 
-    zero = jnp.zeros((), dtype)
-    # state: best feasible (mm, margin, q); best merit sample (merit, psi, elbow); golden bracket and points
+    zero, none = jnp.zeros((), dtype), jnp.asarray(0)
+    # The loop carries scalars: the best feasible (mm, margin, ψ, elbow), the least violation (margin, ψ, elbow),
+    # the golden section's seed (merit, ψ, elbow, feasible), bracket and points; the posture is rebuilt once after.
     init = dict(
-        best=(jnp.asarray(-1.0, dtype), jnp.asarray(-jnp.inf, dtype), jnp.zeros(7, dtype)),
-        fallback=(jnp.asarray(-jnp.inf, dtype), jnp.zeros(7, dtype)),
-        seed=(jnp.asarray(-jnp.inf, dtype), zero, jnp.asarray(0), jnp.asarray(False)),
+        best=(jnp.asarray(-1.0, dtype), jnp.asarray(-jnp.inf, dtype), zero, none),
+        fallback=(jnp.asarray(-jnp.inf, dtype), zero, none),
+        seed=(jnp.asarray(-jnp.inf, dtype), zero, none, jnp.asarray(False)),
         lo=zero,
         hi=zero,
         x=jnp.zeros(2, dtype),
         f=jnp.zeros(2, dtype),
     )
+    pair = jnp.arange(2)
 
     def body(t, s):
         grid = t < n
         first = t == n
         e = s["seed"][2]
-        q4 = q4s[e]
         lo, hi = s["lo"], s["hi"]
         # the golden step after t = n: keep the side of the better point, place one new point
         left = s["f"][0] >= s["f"][1]
@@ -388,23 +436,24 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
             jnp.stack([psi_grid, psi_grid]),
             jnp.where(first, jnp.stack([b_hi - _GR * 2 * h, b_lo + _GR * 2 * h]), jnp.stack([xn, xn])),
         )
-        elbows = jnp.where(grid, jnp.stack([q4s[0], q4s[1]]), jnp.stack([q4, q4]))
-        mm, m, q = jax.vmap(evaluate)(psis, elbows)
+        ks = jnp.where(grid, pair, jnp.stack([e, e]))  # the elbow branch of each of the two points
+        E = jax.tree_util.tree_map(lambda x: x[ks], elbows)
+        mm, m = jax.vmap(evaluate)(*keep([jnp.cos(psis), jnp.sin(psis)], one_like(psis)), E, q4s[ks])
         merit = mm + pen * jnp.minimum(m, 0.0)
-        # the best feasible posture; the least violation where none is
+        # the best feasible point; the least violation where none is
         best = s["best"]
         for k in range(2):
-            best = where((m[k] >= 0) & (mm[k] > best[0]), (mm[k], m[k], q[k]), best)
+            best = where((m[k] >= 0) & (mm[k] > best[0]), (mm[k], m[k], psis[k], ks[k]), best)
         fb = s["fallback"]
         for k in range(2):
-            fb = where(m[k] > fb[0], (m[k], q[k]), fb)
+            fb = where(m[k] > fb[0], (m[k], psis[k], ks[k]), fb)
         # the golden section's seed: the best grid sample, feasible ones before any infeasible one
         feas = m >= 0
         score = jnp.where(feas, mm, merit)
         k = jnp.argmax(jnp.where(jnp.any(feas), jnp.where(feas, score, -jnp.inf), score))
         f_seed, s_seed = s["seed"][3], s["seed"][0]
         better = (feas[k] & ~f_seed) | ((feas[k] == f_seed) & (score[k] > s_seed))
-        seed = where(grid & better, (score[k], psis[k], jnp.asarray(k), feas[k]), s["seed"])
+        seed = where(grid & better, (score[k], psis[k], ks[k], feas[k]), s["seed"])
         f_new = jnp.where(
             first, merit, jnp.where(left, jnp.stack([merit[0], s["f"][0]]), jnp.stack([s["f"][1], merit[0]]))
         )
@@ -417,9 +466,14 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
         )  # fmt: skip
 
     s = lax.fori_loop(0, n + 1 + options.n_golden, body, init)
-    mm, margin, q = s["best"]
+    mm, margin, psi_b, e_b = s["best"]
     found = margin >= 0
-    q = jnp.where(found, q, s["fallback"][1])
+    psi = jnp.where(found, psi_b, s["fallback"][1])
+    e = jnp.where(found, e_b, s["fallback"][2])
+    one = one_like(psi)
+    cs = keep([jnp.cos(psi), jnp.sin(psi)], one)
+    sh, wr, _ = _geometry(R_t, F, *cs, jax.tree_util.tree_map(lambda x: x[e], elbows), A, one)
+    q = jnp.stack(_posture(sh, wr, q4s[e], A, one)[0])
     arm = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), arm)
     p, R = arm_fk(q, arm)
     e_rot = 0.5 * jnp.sum(jnp.cross(R.T, R_target.T), axis=0)

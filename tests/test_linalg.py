@@ -204,3 +204,51 @@ def test_sincos_python_float_is_float64_accurate():
     s, c = linalg.sincos(1.5)
     assert jnp.asarray(s).dtype == jnp.float64
     assert abs(float(s) - math.sin(1.5)) <= _SIN_TOL64 and abs(float(c) - math.cos(1.5)) <= _SIN_TOL64
+
+
+_ATAN_TOL = {np.float64: 1e-15, np.float32: 3e-7}  # max |atan2 − NumPy's (float64) arctan2| of the same inputs
+_atan2 = jax.jit(linalg.atan2)
+
+
+def _atan2_inputs(dtype, n=100_000, seed=0):
+    rng = np.random.default_rng(seed)
+    y, x = (rng.normal(size=n) * 10.0 ** rng.uniform(-6, 6, n) for _ in range(2))
+    # every octant boundary and the axes, where the reduction switches branches
+    a = np.linspace(-np.pi, np.pi, 17)
+    y, x = np.concatenate([y, np.sin(a), [0.0, 1.0, -1.0, 0.0]]), np.concatenate([x, np.cos(a), [1.0, 0.0, 0.0, -1.0]])
+    return y.astype(dtype), x.astype(dtype)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_atan2_matches_numpy_in_every_octant(dtype):
+    y, x = _atan2_inputs(dtype)
+    got = np.asarray(_atan2(jnp.asarray(y), jnp.asarray(x)))
+    assert got.dtype == dtype
+    want = np.arctan2(y.astype(np.float64), x.astype(np.float64))
+    assert np.abs(got.astype(np.float64) - want).max() <= _ATAN_TOL[dtype]
+
+
+@_SETTINGS
+@given(y=st.floats(-1e6, 1e6, allow_subnormal=False), x=st.floats(-1e6, 1e6, allow_subnormal=False))
+def test_atan2_float64_any_value(y, x):  # XLA's CPU flushes subnormals to zero: not asked of it
+    got = float(_atan2(jnp.asarray(y, jnp.float64), jnp.asarray(x, jnp.float64)))
+    d = math.remainder(got - math.atan2(y, x), 2 * math.pi)  # on the cut (y = ±0, x < 0), π and −π are one angle
+    assert abs(d) <= _ATAN_TOL[np.float64] * max(1.0, abs(got))
+
+
+def test_atan2_nan_and_derivative():
+    assert np.isnan(float(_atan2(jnp.nan, 1.0))) and np.isnan(float(_atan2(1.0, jnp.nan)))
+    y, x = _atan2_inputs(np.float64, n=2000, seed=1)
+    y, x = y[np.hypot(y, x) > 1e-3], x[np.hypot(y, x) > 1e-3]
+    dy, dx = (np.asarray(d) for d in jax.vmap(jax.grad(linalg.atan2, argnums=(0, 1)))(jnp.asarray(y), jnp.asarray(x)))
+    r2 = x * x + y * y  # d atan2 / dy = x / r², d / dx = −y / r²
+    assert np.abs(dy - x / r2).max() <= 1e-12 * np.abs(x / r2).max()
+    assert np.abs(dx + y / r2).max() <= 1e-12 * np.abs(y / r2).max()
+
+
+def test_one_like_is_one_of_the_same_shape_nan_where_nan():
+    x = jnp.asarray([[1.5, -2.0], [jnp.nan, 0.0]], jnp.float32)
+    one = np.asarray(linalg.one_like(x))
+    assert one.shape == x.shape and one.dtype == np.float32
+    assert one[0, 0] == one[0, 1] == one[1, 1] == 1.0 and np.isnan(one[1, 0])
+    assert linalg.keep([x], linalg.one_like(x))[0].shape == x.shape
