@@ -367,16 +367,17 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
     """The posture of highest MM (eq. 2.1) within the joint limits that puts the palm at
     (``p_target`` (3,) m, ``R_target`` (3, 3)) in the shoulder frame, for an S-R-S arm (:func:`is_srs`).
 
-    One loop of ``n_swivel + 1 + n_golden`` iterations, each evaluating two swivel angles (one compiled
+    One loop of ``2·n_swivel + 2 + n_golden`` iterations, each evaluating one swivel angle (one compiled
     copy of the kinematics): the even sample of ψ on both elbow branches, then the two first points of a
     golden section within one sample either side of the best sample (on its elbow branch), then one new
     point per iteration. The answer is the best posture evaluated within the limits.
 
     For speed the loop carries scalars only (ψ, elbow branch, MM, margin) and the posture is rebuilt once
-    at the end; what depends on the elbow branch alone is computed before the loop; the shoulder and wrist
+    at the end; one point per iteration (two, vmapped, ran 3× slower: per-lane gathers of the elbow's
+    values); what depends on the elbow branch alone is computed before the loop; the shoulder and wrist
     branches are chosen apart (:func:`_posture`); values read by several updates are kept
     (:func:`reach_jax.linalg.keep`) so that XLA's CPU fusion computes them once; and the Euler angles use
-    the polynomial :func:`reach_jax.linalg.atan2`. Together 6.5× the plain form on the CPU, the same
+    the polynomial :func:`reach_jax.linalg.atan2`. Together 19× the plain form on the CPU, the same
     postures (benchmarks/RESULTS.md).
 
     Returns ``(q (7,), reached (bool), mm (scalar), err (6,))`` like :func:`reach_jax.arm.arm_ik`:
@@ -417,55 +418,46 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
         x=jnp.zeros(2, dtype),
         f=jnp.zeros(2, dtype),
     )
-    pair = jnp.arange(2)
+    g = 2 * n  # grid iterations: ψ = (t // 2)·h on elbow branch t % 2
 
     def body(t, s):
-        grid = t < n
-        first = t == n
+        grid = t < g
+        first, second = t == g, t == g + 1  # the golden section's two first points
         e = s["seed"][2]
-        lo, hi = s["lo"], s["hi"]
-        # the golden step after t = n: keep the side of the better point, place one new point
+        c = s["seed"][1]
+        b_lo, b_hi = c - h, c + h
+        lo, hi = jnp.where(first, b_lo, s["lo"]), jnp.where(first, b_hi, s["hi"])
+        # the golden step after t = g + 1: keep the side of the better point, place one new point
         left = s["f"][0] >= s["f"][1]
         glo, ghi = jnp.where(left, lo, s["x"][0]), jnp.where(left, s["x"][1], hi)
         xn = jnp.where(left, ghi - _GR * (ghi - glo), glo + _GR * (ghi - glo))
-        c = s["seed"][1]
-        b_lo, b_hi = c - h, c + h
-        psi_grid = t.astype(dtype) * h
-        psis = jnp.where(
-            grid,
-            jnp.stack([psi_grid, psi_grid]),
-            jnp.where(first, jnp.stack([b_hi - _GR * 2 * h, b_lo + _GR * 2 * h]), jnp.stack([xn, xn])),
-        )
-        ks = jnp.where(grid, pair, jnp.stack([e, e]))  # the elbow branch of each of the two points
-        E = jax.tree_util.tree_map(lambda x: x[ks], elbows)
-        mm, m = jax.vmap(evaluate)(*keep([jnp.cos(psis), jnp.sin(psis)], one_like(psis)), E, q4s[ks])
+        golden = jnp.where(first, b_hi - _GR * 2 * h, jnp.where(second, b_lo + _GR * 2 * h, xn))
+        psi = jnp.where(grid, (t // 2).astype(dtype) * h, golden)
+        k = jnp.where(grid, t % 2, e)  # the elbow branch
+        E = jax.tree_util.tree_map(lambda x: x[k], elbows)
+        mm, m = evaluate(*keep([jnp.cos(psi), jnp.sin(psi)], one_like(psi)), E, q4s[k])
         merit = mm + pen * jnp.minimum(m, 0.0)
         # the best feasible point; the least violation where none is
-        best = s["best"]
-        for k in range(2):
-            best = where((m[k] >= 0) & (mm[k] > best[0]), (mm[k], m[k], psis[k], ks[k]), best)
-        fb = s["fallback"]
-        for k in range(2):
-            fb = where(m[k] > fb[0], (m[k], psis[k], ks[k]), fb)
+        best = where((m >= 0) & (mm > s["best"][0]), (mm, m, psi, k), s["best"])
+        fb = where(m > s["fallback"][0], (m, psi, k), s["fallback"])
         # the golden section's seed: the best grid sample, feasible ones before any infeasible one
         feas = m >= 0
         score = jnp.where(feas, mm, merit)
-        k = jnp.argmax(jnp.where(jnp.any(feas), jnp.where(feas, score, -jnp.inf), score))
         f_seed, s_seed = s["seed"][3], s["seed"][0]
-        better = (feas[k] & ~f_seed) | ((feas[k] == f_seed) & (score[k] > s_seed))
-        seed = where(grid & better, (score[k], psis[k], ks[k], feas[k]), s["seed"])
-        f_new = jnp.where(
-            first, merit, jnp.where(left, jnp.stack([merit[0], s["f"][0]]), jnp.stack([s["f"][1], merit[0]]))
-        )
-        x_new = jnp.where(first, psis, jnp.where(left, jnp.stack([xn, s["x"][0]]), jnp.stack([s["x"][1], xn])))
+        better = (feas & ~f_seed) | ((feas == f_seed) & (score > s_seed))
+        seed = where(grid & better, (score, psi, k, feas), s["seed"])
+        step = ~grid & ~first & ~second
+        x0 = jnp.where(first, psi, jnp.where(step, jnp.where(left, xn, s["x"][1]), s["x"][0]))
+        f0 = jnp.where(first, merit, jnp.where(step, jnp.where(left, merit, s["f"][1]), s["f"][0]))
+        x1 = jnp.where(second, psi, jnp.where(step, jnp.where(left, s["x"][0], xn), s["x"][1]))
+        f1 = jnp.where(second, merit, jnp.where(step, jnp.where(left, s["f"][0], merit), s["f"][1]))
         return dict(
             best=best, fallback=fb, seed=seed,
-            lo=jnp.where(first, b_lo, jnp.where(grid, lo, glo)),
-            hi=jnp.where(first, b_hi, jnp.where(grid, hi, ghi)),
-            x=jnp.where(grid, s["x"], x_new), f=jnp.where(grid, s["f"], f_new),
+            lo=jnp.where(step, glo, lo), hi=jnp.where(step, ghi, hi),
+            x=jnp.stack([x0, x1]), f=jnp.stack([f0, f1]),
         )  # fmt: skip
 
-    s = lax.fori_loop(0, n + 1 + options.n_golden, body, init)
+    s = lax.fori_loop(0, g + 2 + options.n_golden, body, init)
     mm, margin, psi_b, e_b = s["best"]
     found = margin >= 0
     psi = jnp.where(found, psi_b, s["fallback"][1])
