@@ -22,7 +22,7 @@ from reach_jax.arm import ArmIKOptions, resolve_method, seed_configs, solve_arm
 from reach_jax.errors import InvalidParameterError, ShapeError, UnknownNameError
 from reach_jax.implicit import attach
 from reach_jax.kinematics import shoulder_position
-from reach_jax.linalg import full_precision
+from reach_jax.linalg import full_precision, keep, one_like
 from reach_jax.posture import energy_term, total_objective
 from reach_jax.refine import MODES as REFINE_MODES
 from reach_jax.refine import RefineOptions, refine_best, target_pose
@@ -270,7 +270,9 @@ def _select_passes(
     rpy = jnp.where(finite, orientation, 0.0)
     tgt = jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype))
 
-    d_near = _nearest_distance(tgt, robot, hand) if reach == "band" else None
+    # the nearest distance only moves a retry's l0 (frac > 0): one pass from the start needs none
+    first_only = retry is None and passes == 1
+    d_near = _nearest_distance(tgt, robot, hand) if reach == "band" and not first_only else None
 
     def one_pass(ask, frac):
         l0, mm_ok = _shoulder_distance(table, ask, rpy, tgt, theta0, robot, hand, reach, frac, d_near)
@@ -356,15 +358,20 @@ def _nearest_distance(target, robot: HumanoidModel, hand: str, n: int = _NEAR_GR
     an n × n grid one coarse step either side of its best node. A distance the pelvis reaches exactly (at the
     best node), a little above the least over the whole box."""
     lo, hi = robot.theta_min, robot.theta_max
+    d12 = robot.d12_signed(hand)
 
     def best(p_lo, p_hi, y_lo, y_hi):
-        t2, t3 = jnp.meshgrid(jnp.linspace(p_lo, p_hi, n), jnp.linspace(y_lo, y_hi, n), indexing="ij")
-        zero = jnp.zeros_like(t2)
-        p0 = shoulder_position(jnp.stack([zero, t2, t3], axis=-1), robot, hand)  # (n, n, 3) at θ1 = 0
-        t1 = jnp.clip(target[2] - p0[..., 2], lo[0], hi[0])
-        d2 = (target[0] - p0[..., 0]) ** 2 + (target[1] - p0[..., 1]) ** 2 + (target[2] - p0[..., 2] - t1) ** 2
+        # eq. 2.6 at θ1 = 0 on the (pitch, yaw) grid, (n, n), from the sines of n pitches and n yaws (as
+        # kinematics.shoulder_position, whose meshgrid form takes n² of each), and no (n, n, 3) array
+        t2, t3 = jnp.linspace(p_lo, p_hi, n)[:, None], jnp.linspace(y_lo, y_hi, n)[None, :]
+        # kept (linalg.keep): else XLA's CPU takes the n sines once per grid node, inside the grid's fusion
+        s2, c2 = keep([jnp.sin(t2), jnp.cos(t2)], one_like(t2))
+        s3, c3 = keep([jnp.sin(t3), jnp.cos(t3)], one_like(t3))
+        px, py, pz = robot.lb * s2 - d12 * c2 * s3, d12 * c3, robot.theta01 + robot.lb * c2 + d12 * s2 * s3
+        t1 = jnp.clip(target[2] - pz, lo[0], hi[0])
+        d2 = ((target[0] - px) ** 2 + (target[1] - py) ** 2 + (target[2] - pz - t1) ** 2).ravel()
         k = jnp.argmin(d2)
-        return jnp.sqrt(d2.ravel()[k]), t2.ravel()[k], t3.ravel()[k]
+        return jnp.sqrt(d2[k]), t2[k // n, 0], t3[0, k % n]
 
     _, p, y = best(lo[1], hi[1], lo[2], hi[2])
     hp, hy = (hi[1] - lo[1]) / (n - 1), (hi[2] - lo[2]) / (n - 1)
@@ -558,29 +565,31 @@ def _select_state_batch(
     targets, mm_des, orientation, theta0, weights, payload, ask, frac, robot, table, hand, options, ik_options, mm_rtol,
     reach="band", passes=1,
 ):  # fmt: skip
-    """``passes`` passes of ``_select_passes`` per lane from the retry state (ask, frac); unmasked."""
+    """``passes`` passes of ``_select_passes`` per lane from the retry state (ask, frac); unmasked.
+    ``ask`` and ``frac`` None: from the start (the first pass)."""
 
-    def one(t, m, o, t0, w, p, a, f):
-        retry = (a, f)
+    def one(t, m, o, t0, w, p, *state):
+        retry = tuple(state) if state else None
         return _select_passes(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, passes, p, reach, retry)
 
-    return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload, ask, frac)
+    state = () if ask is None else (ask, frac)
+    return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload, *state)
 
 
 def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reach, devices) -> PostureSolution:
     """select_postures on the CPU: one pass in every lane, then further passes for the unsettled lanes only.
 
     The same passes and the same answers as the in-lane loop of :func:`select_posture`, at the cost of the
-    lanes that need them (a few per cent). Retries run in chunks of one size per batch size N: N itself up to
-    4096 lanes (the program already compiled), else ⌈N/8⌉ capped at 4096, compiled with the first call.
+    lanes that need them (a few per cent). Up to 4096 lanes, one program of N lanes runs the first pass and
+    the retries. Above, the first pass skips what only a retry reads (the nearest distance),
+    and the retries run in chunks of 4096 lanes: one program for every such N, compiled with the first call.
     """
     mm = args[1]
     static = (robot, table, hand, options, ik_options, mm_rtol, reach)
-    sol, (ask, frac, settled) = sharding.call(
-        _select_state_batch, list(args) + [mm, jnp.zeros_like(mm)], static, devices
-    )  # fmt: skip
     n = int(mm.shape[0])
-    chunk = n if n <= _FALLBACK_CHUNK else min(-(-n // 8), _FALLBACK_CHUNK)
+    chunk = min(n, _FALLBACK_CHUNK)
+    state0 = [mm, jnp.zeros_like(mm)] if chunk == n else [None, None]
+    sol, (ask, frac, settled) = sharding.call(_select_state_batch, list(args) + state0, static, devices)
     host = [np.asarray(a) for a in args]
     key = ("select", chunk, str(mm.dtype), robot.name, table.robot_key, hand, options, ik_options, mm_rtol, reach)
     if chunk != n and key not in _FALLBACK_COMPILED:  # compiled with the first call: later calls never compile

@@ -358,8 +358,8 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
         lam = [zero] * m
         it0 = jnp.full_like(zero, options.max_iter, jnp.int32)
         th, lam, act, it = lax.fori_loop(0, options.max_iter, body, (th, lam, act, it0), unroll=options.unroll)
-        stat, hess, gs, dgs = prob.lagrangian_terms(th, lam)
-        err = error(act, stat, gs)
+        stat, hess, gs, dgs = prob.lagrangian_terms(th, lam, one)  # kept: read by every check below
+        (err,) = linalg.keep([error(act, stat, gs)], one)
         kkt_ok = err <= tol
         second_ok = _second_order_ok(hess, dgs, act)
         any_active = (act[0] != 0) | (act[1] != 0) | (act[2] != 0)
@@ -371,8 +371,10 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
                 Status.UNREACHABLE,
                 jnp.where(kkt_ok, Status.NOT_MINIMUM, Status.MAX_ITER),
             ),
-        ).astype(jnp.int32)
-        f = prob.objective_terms(th)[0]
+        )
+        # computed once (linalg.keep): the two starts' comparison reads them in every output
+        status, f = linalg.keep([status.astype(err.dtype), prob.objective_terms(th)[0]], one)
+        status = status.astype(jnp.int32)
         if not options.track_iterations:
             it = jnp.full_like(it, -1)
         return dict(
