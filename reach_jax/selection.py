@@ -580,21 +580,38 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
     """select_postures on the CPU: one pass in every lane, then further passes for the unsettled lanes only.
 
     The same passes and the same answers as the in-lane loop of :func:`select_posture`, at the cost of the
-    lanes that need them (a few per cent). Up to 4096 lanes, one program of N lanes runs the first pass and
-    the retries. Above, the first pass skips what only a retry reads (the nearest distance),
-    and the retries run in chunks of 4096 lanes: one program for every such N, compiled with the first call.
+    lanes that need them (a few per cent). Programs are compiled per bucket of lanes, not per N: up to 4096
+    lanes, one program of the next power of two (at least 64) runs the first pass and the retries. Above, the
+    first pass runs in chunks of 8192 lanes and skips what only a retry reads (the nearest distance), and the
+    retries run in chunks of 4096 lanes: two programs for every such N, compiled with the first call.
     """
     mm = args[1]
     static = (robot, table, hand, options, ik_options, mm_rtol, reach)
     n = int(mm.shape[0])
-    chunk = min(n, _FALLBACK_CHUNK)
-    state0 = [mm, jnp.zeros_like(mm)] if chunk == n else [None, None]
-    sol, (ask, frac, settled) = sharding.call(_select_state_batch, list(args) + state0, static, devices)
     host = [np.asarray(a) for a in args]
+
+    def lanes(ids, size):  # the inputs of lanes ``ids``, padded to ``size`` with copies of the first
+        idx = np.concatenate([ids, np.full(size - ids.size, ids[0])])
+        return [jnp.asarray(a[idx]) for a in host]
+
+    def first(ids, size, fresh):  # the first pass; ``fresh``: the program without a retry state
+        x = lanes(ids, size)
+        state = [None, None] if fresh else [x[1], jnp.zeros(size, mm.dtype)]
+        out = sharding.call(_select_state_batch, x + state, static, devices)
+        return jax.tree_util.tree_map(lambda v: np.asarray(v)[: ids.size], out)
+
+    if n <= _FALLBACK_CHUNK:
+        chunk = max(_MIN_BUCKET, 1 << (n - 1).bit_length())
+        sol, (ask, frac, settled) = first(np.arange(n), chunk, fresh=False)
+    else:
+        chunk = _FALLBACK_CHUNK
+        parts = [first(np.arange(s, min(s + _FIRST_CHUNK, n)), _FIRST_CHUNK, fresh=True)
+                 for s in range(0, n, _FIRST_CHUNK)]  # fmt: skip
+        sol, (ask, frac, settled) = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
     key = ("select", chunk, str(mm.dtype), robot.name, table.robot_key, hand, options, ik_options, mm_rtol, reach)
-    if chunk != n and key not in _FALLBACK_COMPILED:  # compiled with the first call: later calls never compile
+    if n > _FALLBACK_CHUNK and key not in _FALLBACK_COMPILED:  # compiled with the first call: later calls never do
         z = np.zeros(chunk, int)
-        _select_state_batch(*[jnp.asarray(a[z]) for a in host], mm[z], jnp.zeros(chunk, mm.dtype), *static)
+        _select_state_batch(*lanes(z, chunk), mm[z], jnp.zeros(chunk, mm.dtype), *static)
         _FALLBACK_COMPILED.add(key)
     state = [np.array(x) for x in (ask, frac, settled)]
     out = None
@@ -607,14 +624,14 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
             ids = redo[s : s + chunk]
             idx = np.concatenate([ids, np.full(chunk - ids.size, ids[0])])
             alt, st = _select_state_batch(
-                *[jnp.asarray(a[idx]) for a in host], jnp.asarray(state[0][idx]), jnp.asarray(state[1][idx]), *static
+                *lanes(ids, chunk), jnp.asarray(state[0][idx]), jnp.asarray(state[1][idx]), *static
             )  # fmt: skip
             k = ids.size
             for name in _LANE_FIELDS:
                 getattr(out, name)[ids] = np.asarray(getattr(alt, name))[:k]
             for j in range(3):
                 state[j][ids] = np.asarray(st[j])[:k]
-    return sol if out is None else jax.tree_util.tree_map(jnp.asarray, out)
+    return jax.tree_util.tree_map(jnp.asarray, sol if out is None else out)
 
 
 @functools.partial(jax.jit, static_argnames=("options", "ik_options", "mm_rtol"))
@@ -752,6 +769,8 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
 
 
 _FALLBACK_CHUNK = 4096
+_FIRST_CHUNK = 8192  # select_postures' first pass above _FALLBACK_CHUNK lanes
+_MIN_BUCKET = 64  # the least lanes a host program is compiled for
 _FALLBACK_COMPILED: set = set()
 
 
