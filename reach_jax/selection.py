@@ -546,8 +546,7 @@ def _refine_on_host(sol: PostureSolution, args, robot, hand, mode, options, ik_o
     outs = []
     for s in range(0, ids.size, _FALLBACK_CHUNK):
         part = ids[s : s + _FALLBACK_CHUNK]
-        chunk = min(_FALLBACK_CHUNK, max(64, 1 << int(np.ceil(np.log2(part.size)))))
-        idx = np.concatenate([part, np.full(chunk - part.size, part[0])])
+        idx = _padded(part, min(_FALLBACK_CHUNK, _bucket(part.size)))
         out = _refine_batch(*[jnp.asarray(a[idx]) for a in host], robot, hand, options, ik_options, mm_rtol)
         outs.append(jax.tree_util.tree_map(lambda v, k=part.size: np.asarray(v)[:k], out))
     out = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
@@ -590,18 +589,17 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
     n = int(mm.shape[0])
     host = [np.asarray(a) for a in args]
 
-    def lanes(ids, size):  # the inputs of lanes ``ids``, padded to ``size`` with copies of the first
-        idx = np.concatenate([ids, np.full(size - ids.size, ids[0])])
+    def lanes(idx):
         return [jnp.asarray(a[idx]) for a in host]
 
     def first(ids, size, fresh):  # the first pass; ``fresh``: the program without a retry state
-        x = lanes(ids, size)
+        x = lanes(_padded(ids, size))
         state = [None, None] if fresh else [x[1], jnp.zeros(size, mm.dtype)]
         out = sharding.call(_select_state_batch, x + state, static, devices)
         return jax.tree_util.tree_map(lambda v: np.asarray(v)[: ids.size], out)
 
     if n <= _FALLBACK_CHUNK:
-        chunk = max(_MIN_BUCKET, 1 << (n - 1).bit_length())
+        chunk = _bucket(n)
         sol, (ask, frac, settled) = first(np.arange(n), chunk, fresh=False)
     else:
         chunk = _FALLBACK_CHUNK
@@ -611,7 +609,7 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
     key = ("select", chunk, str(mm.dtype), robot.name, table.robot_key, hand, options, ik_options, mm_rtol, reach)
     if n > _FALLBACK_CHUNK and key not in _FALLBACK_COMPILED:  # compiled with the first call: later calls never do
         z = np.zeros(chunk, int)
-        _select_state_batch(*lanes(z, chunk), mm[z], jnp.zeros(chunk, mm.dtype), *static)
+        _select_state_batch(*lanes(z), mm[z], jnp.zeros(chunk, mm.dtype), *static)
         _FALLBACK_COMPILED.add(key)
     state = [np.array(x) for x in (ask, frac, settled)]
     out = None
@@ -622,10 +620,8 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
         out = out if out is not None else jax.tree_util.tree_map(np.array, sol)
         for s in range(0, redo.size, chunk):
             ids = redo[s : s + chunk]
-            idx = np.concatenate([ids, np.full(chunk - ids.size, ids[0])])
-            alt, st = _select_state_batch(
-                *lanes(ids, chunk), jnp.asarray(state[0][idx]), jnp.asarray(state[1][idx]), *static
-            )  # fmt: skip
+            idx = _padded(ids, chunk)
+            alt, st = _select_state_batch(*lanes(idx), jnp.asarray(state[0][idx]), jnp.asarray(state[1][idx]), *static)
             k = ids.size
             for name in _LANE_FIELDS:
                 getattr(out, name)[ids] = np.asarray(getattr(alt, name))[:k]
@@ -759,8 +755,7 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
     kkt = out.kkt
     for s in range(0, redo.size, chunk):
         ids = redo[s : s + chunk]
-        idx = np.concatenate([ids, np.full(chunk - ids.size, ids[0])])
-        alt = _solve_pelvis_batch(*[jnp.asarray(a[idx]) for a in host], robot, hand, other)
+        alt = _solve_pelvis_batch(*[jnp.asarray(a[_padded(ids, chunk)]) for a in host], robot, hand, other)
         alt = jax.tree_util.tree_map(lambda x, k=ids.size: np.asarray(x)[:k], alt)
         take = np.asarray(combine_starts(status[ids], kkt[ids], alt.status, alt.kkt))
         for name in ("theta", "lam", "l0", "status", "iterations", "kkt"):
@@ -772,6 +767,16 @@ _FALLBACK_CHUNK = 4096
 _FIRST_CHUNK = 8192  # select_postures' first pass above _FALLBACK_CHUNK lanes
 _MIN_BUCKET = 64  # the least lanes a host program is compiled for
 _FALLBACK_COMPILED: set = set()
+
+
+def _bucket(n: int) -> int:
+    """The lanes a host program is compiled for to hold ``n``: the next power of two, at least _MIN_BUCKET."""
+    return max(_MIN_BUCKET, 1 << (int(n) - 1).bit_length())
+
+
+def _padded(ids: np.ndarray, size: int) -> np.ndarray:
+    """Lane indices ``ids`` padded to ``size`` with copies of the first (the padding lanes are cut off after)."""
+    return np.concatenate([ids, np.full(size - ids.size, ids[0])])
 
 
 def select_postures(
