@@ -399,9 +399,10 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
 
     def evaluate(c, s, E, q4):
         """(mm, margin) at one swivel angle (cos ψ, sin ψ): the branch pair with the widest limit margin."""
-        sh, wr, geo = _geometry(R_t, F, c, s, E, A, one_like(c))
+        one = one_like(c)
+        sh, wr, geo = _geometry(R_t, F, c, s, E, A, one)
         # computed once each (linalg.keep): read by every update below, XLA would recompute them in each
-        return keep([_srs_mm(*geo, R_t, w, A), _posture(sh, wr, q4, A)[1]], one_like(c))
+        return keep([_srs_mm(*geo, R_t, w, A), _posture(sh, wr, q4, A)[1]], one)
 
     def where(c, a, b):
         return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
