@@ -293,11 +293,14 @@ def _select_passes(
         # pelvis solve or IK repeats).
         ask, frac, done, best = carry
         res = one_pass(ask, frac)
+        return advance(ask, frac, done, best, res)
+
+    def advance(ask, frac, done, best, res):
         red, _, _, reached, mm, _ = res
         arm_ok = Status.is_ok_jax(red.status) & reached
         good = arm_ok & (mm >= mm_safe * (1.0 - mm_rtol))
         short = arm_ok & ~good & (mm > 0)
-        best = jax.tree_util.tree_map(lambda b, r: jnp.where(done, b, r), best, res)
+        best = res if best is None else jax.tree_util.tree_map(lambda b, r: jnp.where(done, b, r), best, res)
         retry = ~done & ~good
         if reach == "paper":
             ask = jnp.where(retry & short, ask * jnp.minimum(mm_safe / jnp.where(short, mm, 1.0), 1.5), ask)
@@ -307,11 +310,15 @@ def _select_passes(
             frac = jnp.where(retry, nxt, frac)
         return ask, frac, done | good, best
 
-    init = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(one_pass, mm_safe, 0.0))
     ask0, frac0 = (mm_safe, jnp.zeros((), mm_safe.dtype)) if retry is None else retry
     ask0, frac0 = jnp.where(finite, ask0, mm_safe), jnp.where(finite, frac0, 0.0)
-    start = (jnp.asarray(ask0, mm_safe.dtype), jnp.asarray(frac0, mm_safe.dtype), jnp.array(False), init)
-    ask, frac, done, (red, mm_ok, q, reached, mm, perr) = jax.lax.fori_loop(0, passes, refine, start)
+    start = (jnp.asarray(ask0, mm_safe.dtype), jnp.asarray(frac0, mm_safe.dtype), jnp.array(False))
+    if passes == 1:  # one call: a loop would trace the pipeline three times (its shape, its body, batched)
+        loop = advance(*start, None, one_pass(*start[:2]))
+    else:
+        init = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(one_pass, mm_safe, 0.0))
+        loop = jax.lax.fori_loop(0, passes, refine, (*start, init))
+    ask, frac, done, (red, mm_ok, q, reached, mm, perr) = loop
     status = _arm_status(red.status, mm_ok, reached, mm, mm_safe, mm_rtol)
     bad = ~finite | (red.status == Status.NONFINITE_INPUT)
     nan = jnp.asarray(jnp.nan, q.dtype)

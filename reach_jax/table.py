@@ -808,8 +808,13 @@ def lookup_l0(table: ReachTable, mm_des: jax.Array, rpy: jax.Array):
         curve at this orientation (``Status.MM_TOO_HIGH``); l0 is then the
         distance of the curve's maximum, never NaN.
     """
-    curve = mm_curve(table, rpy)
-    d = table.distances
+    l0, ok, _ = _far_end(mm_curve(table, rpy), table.distances, mm_des)
+    return l0, ok
+
+
+def _far_end(curve: jax.Array, d: jax.Array, mm_des: jax.Array):
+    """(l0, ok, k): :func:`lookup_l0` on the curve (L,) over the distances ``d`` (L,); k: the last grid
+    index above ``mm_des`` (the curve's maximum when none is)."""
     above = curve >= mm_des
     ok = jnp.any(above)
     k = jnp.where(ok, d.shape[0] - 1 - jnp.argmax(above[::-1]), jnp.argmax(curve))
@@ -820,7 +825,7 @@ def lookup_l0(table: ReachTable, mm_des: jax.Array, rpy: jax.Array):
     safe = (k1 > k) & (denom > 0)
     t = jnp.where(safe, (m0 - mm_des) / jnp.where(safe, denom, 1.0), 0.0)
     t = jnp.where(ok, jnp.clip(t, 0.0, 1.0), 0.0)
-    return d[k] + t * (d[k1] - d[k]), ok
+    return d[k] + t * (d[k1] - d[k]), ok, k
 
 
 def lookup_band(table: ReachTable, mm_des: jax.Array, rpy: jax.Array):
@@ -834,11 +839,9 @@ def lookup_band(table: ReachTable, mm_des: jax.Array, rpy: jax.Array):
         ``(l_lo, l_hi, ok)`` in metres; ``ok`` as for :func:`lookup_l0` (False: ``MM_TOO_HIGH``, and
         both ends are the distance of the curve's maximum).
     """
-    l_hi, ok = lookup_l0(table, mm_des, rpy)
-    curve = mm_curve(table, rpy)
-    d = table.distances
+    curve, d = mm_curve(table, rpy), table.distances
+    l_hi, ok, k_hi = _far_end(curve, d, mm_des)
     idx = jnp.arange(d.shape[0])
-    k_hi = jnp.where(ok, d.shape[0] - 1 - jnp.argmax((curve >= mm_des)[::-1]), jnp.argmax(curve))
     gap = (curve < mm_des) & (idx < k_hi)  # cells below mm_des on the near side of the far end
     k_lo = jnp.where(jnp.any(gap), jnp.max(jnp.where(gap, idx, -1)) + 1, 0)
     # Interpolate the crossing between k_lo − 1 (below mm_des) and k_lo (above) when k_lo > 0.
