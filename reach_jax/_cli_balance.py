@@ -12,8 +12,8 @@ from reach_jax.errors import InvalidParameterError
 
 SCENARIOS = ("push", "collision", "lift", "release", "lift-release")
 """``reach_jax.balance.scenario.PRESETS``, spelled out so that building the parser imports no JAX."""
-CONTROLLERS = {"paper": "paper", "lqr": "lqr", "open-loop": "open loop"}
-"""CLI name → ``reach_jax.balance.tune.BASELINES`` name."""
+CONTROLLERS = ("paper", "lqr", "open-loop")
+"""``reach_jax.balance.tune.BASELINES``, spelled out so that building the parser imports no JAX."""
 MAX_DURATION = 3600.0
 """Longest simulated horizon accepted (s): 9·10⁵ control ticks."""
 
@@ -25,7 +25,7 @@ def add_parsers(sub) -> None:
     b.add_argument("--mass", type=float, default=5.0, help="payload for lift/release, kg (default 5)")
     b.add_argument("--force", type=float, default=60.0, help="push/collision force at the hand, N (default 60)")
     b.add_argument("--duration", type=float, default=5.0, help="seconds simulated (default 5)")
-    b.add_argument("--controller", choices=tuple(CONTROLLERS), default="paper",
+    b.add_argument("--controller", choices=CONTROLLERS, default="paper",
                    help="baseline controller (default paper; ignored with --gains)")  # fmt: skip
     b.add_argument("--gains", type=pathlib.Path, help="gains JSON written by `reach-jax tune --out`")
     b.add_argument("--noise", type=float, default=0.0, help="ZMP sensor noise (std, m)")
@@ -68,7 +68,7 @@ def _controller(args, sim):
         if not args.gains.is_file():
             raise InvalidParameterError(f"gains file {args.gains} does not exist")
         return "file:" + args.gains.name, T.gains_from_json(args.gains.read_text(), sim)
-    name = CONTROLLERS[args.controller]
+    name = args.controller
     if name == "paper":  # one jitted program (a persistent-cache hit) instead of ~75 eager ones: 0.4 s, not 2 s
         import jax
 

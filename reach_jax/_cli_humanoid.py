@@ -10,6 +10,9 @@ import numpy as np
 from reach_jax._cli_common import print_json
 from reach_jax.errors import ReachJaxError
 
+CONTROLLERS = ("open-loop", "pi", "damping", "paper")
+"""``reach_jax.humanoid.removal.CONTROLLERS``, spelled out so that building the parser imports no JAX."""
+
 
 def add_parsers(sub) -> None:
     h = sub.add_parser("humanoid", help="select and pose a whole-body reaching posture on a Menagerie robot")
@@ -27,7 +30,7 @@ def add_parsers(sub) -> None:
     r.add_argument("--mass", type=float, default=3.0, help="box mass (kg), default 3")
     r.add_argument("--hand", choices=("right", "left"), default="right", help="which arm (default right)")
     r.add_argument("--segment", type=float, default=1.5, help="seconds per motion segment (default 1.5)")
-    r.add_argument("--controller", choices=("open-loop", "pi", "damping", "paper"), default="paper",
+    r.add_argument("--controller", choices=CONTROLLERS, default="paper",
                    help="balance correction (default paper: the damping loop and PI of Fig. 10 on the "
                         "identified plant; open-loop: the key postures' feedforward only)")  # fmt: skip
     r.add_argument("--frame", type=pathlib.Path, help="save one simulated frame, at the lift (PNG)")

@@ -101,13 +101,6 @@ class HumanoidModel:
     name: str = dataclasses.field(metadata=dict(static=True), default="humanoid")
     source: object = dataclasses.field(metadata=dict(static=True), default=None)
 
-    @classmethod
-    def from_mjcf(cls, source, **kwargs) -> HumanoidModel:
-        """The simplified model of an MJCF humanoid: see :func:`reach_jax.humanoid.from_mjcf`."""
-        from reach_jax.humanoid.adapter import from_mjcf
-
-        return from_mjcf(source, **kwargs)
-
     def d12_signed(self, hand: Hand) -> jax.Array:
         """Signed lateral offset of ``hand``'s shoulder: -d12 right, +d12 left (metres)."""
         return -self.d12 if check_hand(hand) == "right" else self.d12

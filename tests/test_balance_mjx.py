@@ -42,7 +42,7 @@ def test_mjcf_builds_the_model_it_was_asked_for(sim):
     assert m.body_ipos[body][2] == pytest.approx(spec.l)
     assert m.actuator_gainprm[0, 0] == pytest.approx(spec.K[0])
     assert m.dof_damping[6] == pytest.approx(spec.b[0])
-    # the compliance reproduces the paper's identified fit (eq. 3.4 read with u = COM position)
+    # the compliance was built from the paper's identified fit (from_identified), and identified_fit inverts it
     a, wn, xi = (float(v) for v in plant.identified_fit(spec.plant(0)))
     np.testing.assert_allclose([a, wn, xi], plant.PAPER_FIT, rtol=1e-5)
     assert sim.mjx_model is not None
@@ -108,7 +108,7 @@ def test_paper_controller_holds_a_5kg_lift_and_release_and_returns_the_zmp_to_ze
     scs = scenario.stack([scenario.preset("lift", mass=5.0), scenario.preset("release", mass=5.0)])
     sc = rollout.canonical_scenarios(scs, jnp.float64)
     o = metrics.outcomes(_run(sim, controllers["paper"], scs), sc, sim.spec)
-    o_open = metrics.outcomes(_run(sim, controllers["open loop"], scs), sc, sim.spec)
+    o_open = metrics.outcomes(_run(sim, controllers["open-loop"], scs), sc, sim.spec)
     assert np.all(o.inside_support) and not np.any(o.foot_lifted) and not np.any(o.slipped)
     assert np.all(o.settled)
     assert np.all(np.asarray(o.final_zmp) < 0.005)
@@ -133,12 +133,16 @@ def test_damping_controller_removes_the_oscillation_after_a_push(sim, controller
     """Fig. 11: the open-loop ZMP rings at ω_n ≈ 5.3 rad/s with ξ ≈ 0.08; the damped loop does not."""
     scs = scenario.stack([scenario.preset("push", force=60.0), scenario.preset("collision", force=60.0)])
     late = lambda tr: np.asarray(tr.zmp[0, (tr.t[0] > 1.5) & (tr.t[0] < 4.0), 0])  # noqa: E731
-    open_, paper = late(_run(sim, controllers["open loop"], scs)), late(_run(sim, controllers["paper"], scs))
+    open_, paper = late(_run(sim, controllers["open-loop"], scs)), late(_run(sim, controllers["paper"], scs))
     assert np.std(open_) > 5 * np.std(paper)
     assert np.std(open_) > 1e-3
 
 
-def test_identification_reproduces_the_paper_fit_within_2_percent(sim):
+def test_sysid_recovers_the_fit_the_model_was_built_from(sim):
+    """A test of the identification code (sysid.identify), not a reproduction of the paper: the MuJoCo model's
+    compliance is built from the paper's (a, ω_n, ξ) (model.drc_hubo_balance → plant.from_identified), so the
+    chirp and the frequency-domain fit must return those same numbers, within what the contact, the feet and
+    the digital loop's delay leave (2 %), and the right-half-plane zero √(g/l) of the model's l."""
     res = sysid.identify(sim)
     for r in res:
         np.testing.assert_allclose([r.a, r.wn, r.xi], plant.PAPER_FIT, rtol=0.02)

@@ -164,7 +164,16 @@ def test_balance_choices_match_the_library():
     from reach_jax.balance import tune as T
 
     assert _cli_balance.SCENARIOS == scenario.PRESETS
-    assert set(_cli_balance.CONTROLLERS.values()) == set(T.BASELINES)
+    assert set(_cli_balance.CONTROLLERS) == set(T.BASELINES)
+
+
+def test_humanoid_controller_choices_match_the_library():
+    from reach_jax import _cli_humanoid
+    from reach_jax.balance import presets
+    from reach_jax.humanoid import removal
+
+    assert _cli_humanoid.CONTROLLERS == removal.CONTROLLERS
+    assert set(removal.CONTROLLERS) <= set(presets.CONTROLLERS)
 
 
 @pytest.mark.parametrize(

@@ -23,7 +23,7 @@ def robot(request):
 
 def _pose(m, source, qpos, theta):
     """qpos with the root placed so that F sits at T(θ) of eq. 2.4 (legs float with the root)."""
-    from reach_jax.humanoid.adapter import _id, reference_frame
+    from reach_jax.humanoid.adapter import name_id, reference_frame
     from reach_jax.kinematics import pelvis_rotation
 
     _, f_in_root = reference_frame(m, source)
@@ -31,7 +31,7 @@ def _pose(m, source, qpos, theta):
     origin_world, _ = reference_frame(m, source)
     F = np.array([origin_world[0], origin_world[1], 0.0]) + np.array([0.0, 0.0, float(theta[0]) + origin_world[2]])
     q = qpos.copy()
-    a = m.jnt_qposadr[m.body_jntadr[_id(m, "body", source.root_body)]]
+    a = m.jnt_qposadr[m.body_jntadr[name_id(m, "body", source.root_body)]]
     q[a : a + 3] = F - R @ f_in_root
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, R.ravel())
@@ -41,7 +41,7 @@ def _pose(m, source, qpos, theta):
 
 def test_shoulder_position_matches_mujoco(robot):
     """Eq. 2.6 with the derived d12, lb, θ01 puts the shoulder where MuJoCo does, for random Θ in bounds."""
-    from reach_jax.humanoid.adapter import _id, arm_chain, reference_qpos
+    from reach_jax.humanoid.adapter import arm_chain, name_id, reference_qpos
 
     r, source, m = robot
     rng = np.random.default_rng(0)
@@ -53,7 +53,7 @@ def test_shoulder_position_matches_mujoco(robot):
         q, origin = _pose(m, source, q0, theta)
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
-        j = _id(m, "joint", source.arm_right[0])
+        j = name_id(m, "joint", source.arm_right[0])
         # P = F·(0, −d12, lb); the first joint is P plus the chain's first offset, rotated with the torso
         R = np.asarray(rj.pelvis_rotation(theta))
         p_joint = np.asarray(rj.shoulder_position(theta, r, "right")) + R @ np.asarray(r.arm.offsets[0])
@@ -62,7 +62,7 @@ def test_shoulder_position_matches_mujoco(robot):
 
 def test_arm_chain_matches_mujoco(robot):
     """The chain's palm pose equals the palm site's for random arm angles (torso at the reference pose)."""
-    from reach_jax.humanoid.adapter import _id, arm_chain, reference_frame, reference_qpos
+    from reach_jax.humanoid.adapter import arm_chain, name_id, reference_frame, reference_qpos
 
     r, source, m = robot
     rng = np.random.default_rng(1)
@@ -70,7 +70,7 @@ def test_arm_chain_matches_mujoco(robot):
     origin, _ = reference_frame(m, source)
     _, _, q_offset, R0 = arm_chain(m, source, "right")
     d = mujoco.MjData(m)
-    adr = [m.jnt_qposadr[_id(m, "joint", j)] for j in source.arm_right]
+    adr = [m.jnt_qposadr[name_id(m, "joint", j)] for j in source.arm_right]
     for _ in range(20):
         q_arm = rng.uniform(np.asarray(r.arm.q_min), np.asarray(r.arm.q_max))
         q = q0.copy()
@@ -80,16 +80,16 @@ def test_arm_chain_matches_mujoco(robot):
         T = np.asarray(rj.shoulder_transform(np.zeros(3), r, "right"))
         p, R = rj.arm_fk(q_arm, r.arm)
         palm = T[:3, :3] @ np.asarray(p) + T[:3, 3]
-        site = _id(m, "site", source.palm_site("right"))
+        site = name_id(m, "site", source.palm_site("right"))
         np.testing.assert_allclose(d.site_xpos[site] - [origin[0], origin[1], 0.0], palm, atol=1e-6)
         np.testing.assert_allclose(d.site_xmat[site].reshape(3, 3), np.asarray(R) @ R0, atol=1e-6)
 
 
 def test_arm_limits_and_masses_from_the_model(robot):
-    from reach_jax.humanoid.adapter import _id, arm_chain
+    from reach_jax.humanoid.adapter import arm_chain, name_id
 
     r, source, m = robot
-    ids = [_id(m, "joint", j) for j in source.arm_right]
+    ids = [name_id(m, "joint", j) for j in source.arm_right]
     _, _, q_offset, _ = arm_chain(m, source, "right")
     np.testing.assert_allclose(np.asarray(r.arm.q_min) + q_offset, m.jnt_range[ids, 0], atol=1e-6)
     np.testing.assert_allclose(np.asarray(r.arm.q_max) + q_offset, m.jnt_range[ids, 1], atol=1e-6)
@@ -123,20 +123,20 @@ def test_chain_zero_is_a_straight_arm(robot):
 def test_from_mjcf_bad_names_raise():
     import dataclasses
 
-    from reach_jax.humanoid import g1
+    from reach_jax.humanoid import from_mjcf, g1
 
     source = g1().source
     with pytest.raises(rj.UnknownNameError, match="no joint named 'nope'"):
-        rj.HumanoidModel.from_mjcf(dataclasses.replace(source, arm_right=("nope",) * 7))
+        from_mjcf(dataclasses.replace(source, arm_right=("nope",) * 7))
     with pytest.raises(rj.InvalidParameterError, match="7 joints"):
-        rj.HumanoidModel.from_mjcf(dataclasses.replace(source, arm_right=source.arm_right[:6]))
+        from_mjcf(dataclasses.replace(source, arm_right=source.arm_right[:6]))
     with pytest.raises(rj.InvalidParameterError, match="no MJCF file"):
-        rj.HumanoidModel.from_mjcf(dataclasses.replace(source, path="missing.xml"))
+        from_mjcf(dataclasses.replace(source, path="missing.xml"))
     with pytest.raises(rj.UnknownNameError, match="keyframe"):
-        rj.HumanoidModel.from_mjcf(dataclasses.replace(source, keyframe="nope"))
+        from_mjcf(dataclasses.replace(source, keyframe="nope"))
     for depth in (0.0, -0.5, 1.5, float("nan")):
         with pytest.raises(rj.InvalidParameterError, match="squat_depth"):
-            rj.HumanoidModel.from_mjcf(source, squat_depth=depth)
+            from_mjcf(source, squat_depth=depth)
 
 
 def test_fingerprint_has_no_machine_path():
@@ -155,13 +155,13 @@ def _squat(m, source, height, x0=None):
     foot as flat as at the reference pose and the hip ``height`` (m) above the sole; and the fit's residual."""
     from scipy.optimize import least_squares
 
-    from reach_jax.humanoid.adapter import _id, reference_qpos
+    from reach_jax.humanoid.adapter import name_id, reference_qpos
 
     q_ref = reference_qpos(m, source)
     d = mujoco.MjData(m)
-    ids = [_id(m, "joint", j[1]) for j in (source.hip_pitch, source.knee, source.ankle_pitch)]
+    ids = [name_id(m, "joint", j[1]) for j in (source.hip_pitch, source.knee, source.ankle_pitch)]
     adr = [m.jnt_qposadr[i] for i in ids]
-    sole = _id(m, "site", source.feet[1])
+    sole = name_id(m, "site", source.feet[1])
     d.qpos[:] = q_ref
     mujoco.mj_kinematics(m, d)
     flat = d.site_xmat[sole].reshape(3, 3)[:, 2].copy()

@@ -2,7 +2,7 @@
 
 Four controllers, compared on the same scenarios by :func:`compare`:
 
-- **open loop**: no controller (the COM reference stays 0);
+- **open-loop**: no controller (the COM reference stays 0);
 - **paper**: the Fig. 9–10 design: the plant's pole pair moved to ζ = 0.7 at
   the same ω_n, an observer three times faster, and hand-picked PI gains;
 - **lqr**: discrete LQR on the plant augmented with the ZMP integral
@@ -27,11 +27,12 @@ import numpy as np
 import optax
 
 from reach_jax._progress import progress_bar
-from reach_jax.balance.controller import ControllerGains, DesignParams, design_gains, open_loop_gains
+from reach_jax.balance.controller import ControllerGains, DesignParams, design_gains
 from reach_jax.balance.design import lqr_integral
 from reach_jax.balance.metrics import outcomes, support_margin
 from reach_jax.balance.model import BalanceSim
 from reach_jax.balance.plant import identified_fit
+from reach_jax.balance.presets import named_controller, pole_design
 from reach_jax.balance.rollout import (
     DECIMATION,
     BalanceController,
@@ -137,16 +138,7 @@ def paper_design(
     integral crossover below the right-half-plane zero √(g/l) ≈ 3.1 rad/s.
     """
     wn = np.array([float(identified_fit(sim.spec.plant(p))[1]) for p in (0, 1)])
-    two = lambda v: jnp.asarray(np.broadcast_to(np.asarray(v, float), (2,)))  # noqa: E731
-    return DesignParams(
-        wn=two(wn),
-        zeta=two(zeta),
-        wn_obs=two(obs_factor * wn),
-        zeta_obs=two(0.7),
-        kp=two(kp),
-        ki=two(ki),
-        u_max=two(u_max),
-    )
+    return pole_design(wn, zeta=zeta, obs_factor=obs_factor, kp=kp, ki=ki, u_max=u_max)
 
 
 def design_controller(sim: BalanceSim, design: DesignParams, decimation: int = DECIMATION) -> BalanceController:
@@ -171,17 +163,16 @@ def lqr_controller(sim: BalanceSim, decimation: int = DECIMATION, u_max: float =
     return BalanceController(pd, gains)
 
 
-BASELINES = ("open loop", "paper", "lqr")
+BASELINES = ("open-loop", "paper", "lqr")
 
 
 def baseline_controllers(
     sim: BalanceSim, decimation: int = DECIMATION, names=BASELINES
 ) -> dict[str, BalanceController]:
-    """The named baselines for ``sim`` (default all of :data:`BASELINES`); builds only those asked for."""
+    """The named baselines for ``sim`` (default all of :data:`BASELINES`, names of
+    :data:`reach_jax.balance.presets.CONTROLLERS`); builds only those asked for."""
     builders = {
-        "open loop": lambda: BalanceController(
-            controller_plant(sim, decimation), open_loop_gains(dt=sim.dt * decimation)
-        ),
+        "open-loop": lambda: named_controller("open-loop", controller_plant(sim, decimation), paper_design(sim)),
         "paper": lambda: design_controller(sim, paper_design(sim), decimation),
         "lqr": lambda: lqr_controller(sim, decimation),
     }
@@ -191,7 +182,8 @@ def baseline_controllers(
     return {n: builders[n]() for n in names}
 
 
-_TUNED = ("wn", "zeta", "wn_obs", "zeta_obs", "kp", "ki")
+TUNED = ("wn", "zeta", "wn_obs", "zeta_obs", "kp", "ki")
+"""The fields of :class:`DesignParams` a tuner moves (two planes each), in the order of its parameter vector."""
 BOUNDS = {"wn": (2.0, 9.0), "zeta": (0.3, 1.5), "wn_obs": (4.0, 30.0), "zeta_obs": (0.5, 1.5), "kp": (1e-4, 0.15),
           "ki": (1e-3, 5.0)}  # fmt: skip
 """Box the tuner projects onto (k_p below 1/|D| ≈ 0.26, where the ZMP feedthrough closes an algebraic loop)."""
@@ -199,12 +191,12 @@ BOUNDS = {"wn": (2.0, 9.0), "zeta": (0.3, 1.5), "wn_obs": (4.0, 30.0), "zeta_obs
 
 def design_to_params(d: DesignParams) -> jax.Array:
     """log of the tuned design fields, (12,) = 6 fields × 2 planes."""
-    return jnp.log(jnp.concatenate([jnp.asarray(getattr(d, f)) for f in _TUNED]))
+    return jnp.log(jnp.concatenate([jnp.asarray(getattr(d, f)) for f in TUNED]))
 
 
 def params_to_design(theta: jax.Array, u_max: jax.Array) -> DesignParams:
-    v = jnp.exp(theta).reshape(len(_TUNED), 2)
-    return DesignParams(**{f: v[i] for i, f in enumerate(_TUNED)}, u_max=u_max)
+    v = jnp.exp(theta).reshape(len(TUNED), 2)
+    return DesignParams(**{f: v[i] for i, f in enumerate(TUNED)}, u_max=u_max)
 
 
 @full_precision
@@ -269,8 +261,8 @@ def tune(
     theta = design_to_params(init).astype(dtype)
     u_max = jnp.asarray(init.u_max, dtype)
     opt = optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr))
-    lo = jnp.log(jnp.asarray([BOUNDS[f][0] for f in _TUNED for _ in range(2)], dtype))
-    hi = jnp.log(jnp.asarray([BOUNDS[f][1] for f in _TUNED for _ in range(2)], dtype))
+    lo = jnp.log(jnp.asarray([BOUNDS[f][0] for f in TUNED for _ in range(2)], dtype))
+    hi = jnp.log(jnp.asarray([BOUNDS[f][1] for f in TUNED for _ in range(2)], dtype))
     theta = jnp.clip(theta, lo, hi)
     args = (sim, sim.mjx_model, train, n_ticks, decimation, u_max, weights)
     t0 = time.perf_counter()
@@ -365,7 +357,7 @@ def gains_to_json(controller: BalanceController, design: DesignParams | None = N
         "u_max": np.asarray(g.u_max).tolist(),
     }
     if design is not None:
-        out["design"] = {f: np.asarray(getattr(design, f)).tolist() for f in (*_TUNED, "u_max")}
+        out["design"] = {f: np.asarray(getattr(design, f)).tolist() for f in (*TUNED, "u_max")}
     out.update(meta)
     return json.dumps(out, indent=2)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 MIN_NORMAL_FORCE = 1.0
 """Below this total normal force (N) the robot is treated as airborne and the ZMP is undefined."""
@@ -41,10 +42,32 @@ def zmp_from_sensors(forces: jax.Array, torques: jax.Array, positions: jax.Array
     return zmp, fz
 
 
+def sensor_readings(d, sensor_adr, sites):
+    """The arguments of :func:`zmp_from_sensors` from an ``mjx.Data`` or a ``mujoco.MjData`` ``d``.
+
+    ``sensor_adr``: (4,) sensordata addresses of (right force, right torque, left force, left torque),
+    each a 3-vector in its site's frame; ``sites``: (2,) the ids of the (right, left) sensor sites.
+    NumPy in, NumPy out (a C MuJoCo loop stays on the host); JAX arrays in, JAX arrays out.
+    """
+    xp = np if isinstance(d.sensordata, np.ndarray) else jnp
+    sd = xp.stack([d.sensordata[int(a) : int(a) + 3] for a in sensor_adr]).reshape(2, 2, 3)
+    sites = np.asarray(sites)
+    return sd[:, 0], sd[:, 1], d.site_xpos[sites], d.site_xmat[sites].reshape(2, 3, 3)
+
+
+def zmp_at(d, sensor_adr, sites) -> tuple[jax.Array, jax.Array]:
+    """Eq. 3.3 on ``d``'s foot sensors: the one ZMP reader of the pendulum and the humanoids.
+
+    Returns the ZMP (2,) m and ΣF_z (N) as :func:`zmp_from_sensors`; the arguments as
+    :func:`sensor_readings`.
+    """
+    return zmp_from_sensors(*sensor_readings(d, sensor_adr, sites))
+
+
+PENDULUM_SENSORS = (0, 3, 6, 9)
+"""The pendulum model's sensordata addresses: right force, right torque, left force, left torque."""
+
+
 def zmp_of_data(sim, d) -> tuple[jax.Array, jax.Array]:
     """Eq. 3.3 on an ``mjx.Data`` (or ``mujoco.MjData``) of a :class:`~reach_jax.balance.model.BalanceSim`."""
-    sd = jnp.asarray(d.sensordata).reshape(2, 2, 3)  # (foot r/l, force/torque, xyz)
-    sites = jnp.asarray(sim.ft_sites)
-    pos = jnp.asarray(d.site_xpos)[sites]
-    rot = jnp.asarray(d.site_xmat)[sites].reshape(2, 3, 3)
-    return zmp_from_sensors(sd[:, 0], sd[:, 1], pos, rot)
+    return zmp_at(d, PENDULUM_SENSORS, sim.ft_sites)

@@ -106,7 +106,12 @@ class MjcfSource:
         return spec
 
 
-def _id(m, kind: str, name: str) -> int:
+def name_id(m, kind: str, name: str) -> int:
+    """The id of the ``kind`` ("joint", "body" or "site") called ``name`` in the MjModel ``m``.
+
+    Raises :class:`~reach_jax.errors.UnknownNameError` when the MJCF has none: every name of a humanoid's
+    parts is resolved through here, so a typo in an :class:`MjcfSource` reads the same everywhere.
+    """
     import mujoco
 
     obj = {"joint": mujoco.mjtObj.mjOBJ_JOINT, "body": mujoco.mjtObj.mjOBJ_BODY, "site": mujoco.mjtObj.mjOBJ_SITE}
@@ -127,18 +132,19 @@ def reference_qpos(m, source: MjcfSource) -> np.ndarray:
         if k < 0:
             raise UnknownNameError(f"the MJCF has no keyframe named {source.keyframe!r}")
         qpos = np.array(m.key_qpos[k])
-    root = _id(m, "body", source.root_body)
+    root = name_id(m, "body", source.root_body)
     jnt = m.body_jntadr[root]
     if jnt < 0 or m.jnt_type[jnt] != 0:
         raise InvalidParameterError(f"root body {source.root_body!r} has no free joint")
     a = m.jnt_qposadr[jnt]
     qpos[a + 3 : a + 7] = (1.0, 0.0, 0.0, 0.0)
     for name in (*source.waist, *source.arm_right, *source.arm_left):
-        qpos[m.jnt_qposadr[_id(m, "joint", name)]] = 0.0
+        qpos[m.jnt_qposadr[name_id(m, "joint", name)]] = 0.0
     return qpos
 
 
-def _kinematics(m, qpos):
+def kinematics_at(m, qpos):
+    """A fresh MjData of ``m`` at ``qpos`` (nq,), with MuJoCo's forward kinematics and COM positions."""
     import mujoco
 
     d = mujoco.MjData(m)
@@ -151,10 +157,10 @@ def _kinematics(m, qpos):
 def reference_frame(m, source: MjcfSource, qpos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """F at the reference pose: (origin (3,) in the world, its (3,) offset in the root body's frame) in metres."""
     qpos = reference_qpos(m, source) if qpos is None else qpos
-    d = _kinematics(m, qpos)
-    hips = [d.xanchor[_id(m, "joint", j)] for j in source.hip_pitch]
+    d = kinematics_at(m, qpos)
+    hips = [d.xanchor[name_id(m, "joint", j)] for j in source.hip_pitch]
     origin = 0.5 * (hips[0] + hips[1])
-    root = _id(m, "body", source.root_body)
+    root = name_id(m, "body", source.root_body)
     return origin, d.xmat[root].reshape(3, 3).T @ (origin - d.xpos[root])
 
 
@@ -193,18 +199,18 @@ def arm_chain(m, source: MjcfSource, hand: str = "right") -> tuple[ArmChain, np.
     the last anchor to the palm site, all at the chain's zero in F.
     """
     qpos = reference_qpos(m, source)
-    d = _kinematics(m, qpos)
+    d = kinematics_at(m, qpos)
     origin, _ = reference_frame(m, source, qpos)
     names = source.arm(hand)
     if len(names) != 7:
         raise InvalidParameterError(f"the {hand} arm needs 7 joints, got {len(names)}: {names}")
-    ids = [_id(m, "joint", j) for j in names]
+    ids = [name_id(m, "joint", j) for j in names]
     for j, i in zip(names, ids):
         if m.jnt_type[i] != 3:
             raise InvalidParameterError(f"arm joint {j!r} is not a hinge")
     anchors = np.stack([d.xanchor[i] - origin for i in ids])
     axes = np.stack([d.xaxis[i] / np.linalg.norm(d.xaxis[i]) for i in ids])
-    site = _id(m, "site", source.palm_site(hand))
+    site = name_id(m, "site", source.palm_site(hand))
     palm = d.site_xpos[site] - origin
     e = straight_elbow(anchors, axes, palm)
     R_e = _rotate(axes[3], e)
@@ -244,9 +250,9 @@ def _leg_bounds(m, source: MjcfSource, theta01: float, margin: float, n: int = 2
 
     q_ref = reference_qpos(m, source)
     d = mujoco.MjData(m)
-    ids = [_id(m, "joint", j[1]) for j in (source.hip_pitch, source.knee, source.ankle_pitch)]
+    ids = [name_id(m, "joint", j[1]) for j in (source.hip_pitch, source.knee, source.ankle_pitch)]
     adr = [int(m.jnt_qposadr[i]) for i in ids]
-    sole = _id(m, "site", source.feet[1])
+    sole = name_id(m, "site", source.feet[1])
     d.qpos[:] = q_ref
     mujoco.mj_kinematics(m, d)
     flat = d.site_xmat[sole].reshape(3, 3)[:, 2].copy()
@@ -293,7 +299,7 @@ def _leg_bounds(m, source: MjcfSource, theta01: float, margin: float, n: int = 2
 def _joint_range(m, name: str | None, default: tuple[float, float]) -> tuple[float, float]:
     if name is None:
         return default
-    i = _id(m, "joint", name)
+    i = name_id(m, "joint", name)
     return tuple(m.jnt_range[i]) if m.jnt_limited[i] else default
 
 
@@ -351,15 +357,15 @@ def from_mjcf(
     wy = _joint_range(m, waist_yaw, yaw_limits)
     theta_min = np.array([lo1, pitch_limits[0], max(yaw_limits[0], wy[0])])
     theta_max = np.array([hi1, pitch_limits[1], min(yaw_limits[1], wy[1])])
-    root = _id(m, "body", source.root_body)
+    root = name_id(m, "body", source.root_body)
     m_total = float(m.body_subtreemass[root])
     legs = 0.0
     for j in source.hip_pitch:  # the leg's first body: the root's child on the path to the hip joint
-        b = m.jnt_bodyid[_id(m, "joint", j)]
+        b = m.jnt_bodyid[name_id(m, "joint", j)]
         while m.body_parentid[b] != root:
             b = m.body_parentid[b]
         legs += float(m.body_subtreemass[b])
-    arm_root = m.jnt_bodyid[_id(m, "joint", source.arm_right[0])]
+    arm_root = m.jnt_bodyid[name_id(m, "joint", source.arm_right[0])]
     f = jnp.asarray
     return HumanoidModel(
         d12=f(d12),

@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 
 from reach_jax.balance.plant import StateSpace, from_identified, state_space
-from reach_jax.balance.zmp import zmp_from_sensors
+from reach_jax.balance.zmp import sensor_readings, zmp_from_sensors
 from reach_jax.errors import InvalidParameterError
 
 
@@ -109,8 +109,7 @@ def step_responses(m, qpos0, ctrl0, lean_: Lean, sensor_adr, foot_sites, amplitu
     n_settle, n = int(round(settle / dt)), int(round(duration / dt))
 
     def zmp(d):
-        sd = np.stack([d.sensordata[a : a + 3] for a in sensor_adr]).reshape(2, 2, 3)
-        z, _ = zf(sd[:, 0], sd[:, 1], d.site_xpos[feet], d.site_xmat[feet].reshape(2, 3, 3))
+        z, _ = zf(*sensor_readings(d, sensor_adr, feet))
         return np.asarray(z, np.float64)
 
     d = mujoco.MjData(m)

@@ -47,10 +47,12 @@ import mujoco
 import numpy as np
 
 from reach_jax import _mjx
+from reach_jax.balance import presets
 from reach_jax.balance.controller import ControllerState, DesignParams, controller_step, design_gains
 from reach_jax.balance.rollout import BalanceController
-from reach_jax.balance.zmp import zmp_from_sensors
-from reach_jax.humanoid.adapter import _id
+from reach_jax.balance.zmp import zmp_at
+from reach_jax.errors import UnknownNameError
+from reach_jax.humanoid.adapter import name_id
 from reach_jax.humanoid.identify import Lean, PlaneFit, discrete_plants, identify, lean
 from reach_jax.humanoid.rig import Rig, polygon_margin, rig
 from reach_jax.humanoid.scene import SceneOptions, default_box_half, removal_model
@@ -147,22 +149,22 @@ def make_sim(
     scene = scene or SceneOptions(box_half=default_box_half(rg))
     m = removal_model(rg, scene)
     src = rg.source
-    box = _id(m, "body", "obstacle")
+    box = name_id(m, "body", "obstacle")
     act_j = m.actuator_trnid[:, 0]
     act_qadr = m.jnt_qposadr[act_j]
-    pitch = np.array([int(np.flatnonzero(act_j == _id(m, "joint", j))[0]) for j in src.ankle_pitch])
-    roll = np.array([int(np.flatnonzero(act_j == _id(m, "joint", j))[0]) for j in src.ankle_roll])
+    pitch = np.array([int(np.flatnonzero(act_j == name_id(m, "joint", j))[0]) for j in src.ankle_pitch])
+    roll = np.array([int(np.flatnonzero(act_j == name_id(m, "joint", j))[0]) for j in src.ankle_roll])
     sens = []
     for side in ("left", "right"):
         for kind in ("force", "torque"):
             sens.append(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{side}_foot_{kind}")])
-    hip_roll = np.array([int(np.flatnonzero(act_j == _id(m, "joint", j))[0]) for j in src.hip_roll], int)
+    hip_roll = np.array([int(np.flatnonzero(act_j == name_id(m, "joint", j))[0]) for j in src.hip_roll], int)
     d = mujoco.MjData(m)
     qpos0 = np.concatenate([rg.qpos_home, [9.0, 9.0, scene.box_half[2], 1, 0, 0, 0]])
     d.qpos[:] = qpos0
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
-    ankle_z = float(np.mean([d.xanchor[_id(m, "joint", j)][2] for j in src.ankle_pitch]))
+    ankle_z = float(np.mean([d.xanchor[name_id(m, "joint", j)][2] for j in src.ankle_pitch]))
     l = float(d.subtree_com[rg.root_body][2] - ankle_z)
     lean_ = lean(m, d, pitch, roll, hip_roll, l)
     mass = float(robot.m_total) + scene.box_mass
@@ -174,7 +176,7 @@ def make_sim(
         options=options,
         box_body=box,
         box_qadr=int(m.jnt_qposadr[m.body_jntadr[box]]),
-        grip_site=_id(m, "site", "obstacle_grip"),
+        grip_site=name_id(m, "site", "obstacle_grip"),
         hand_body=int(m.site_bodyid[rg.palm_site[hand]]),
         hand=hand,
         act_qadr=act_qadr,
@@ -198,11 +200,7 @@ def design(
     damping loop make it fall (the ZMP compensator alone excites the 1.2 Hz sway, ξ 0.07).
     """
     wn = np.array([f.wn for f in sim.fits])
-    two = lambda v: jnp.asarray(np.broadcast_to(np.asarray(v, float), (2,)))  # noqa: E731
-    return DesignParams(
-        wn=two(wn), zeta=two(zeta), wn_obs=two(obs_factor * wn), zeta_obs=two(0.7), kp=two(kp), ki=two(ki),
-        u_max=two(sim.options.u_max),
-    )  # fmt: skip
+    return presets.pole_design(wn, zeta=zeta, obs_factor=obs_factor, kp=kp, ki=ki, u_max=sim.options.u_max)
 
 
 def controller(sim: RemovalSim, params: DesignParams | None = None) -> BalanceController:
@@ -214,34 +212,24 @@ def controller(sim: RemovalSim, params: DesignParams | None = None) -> BalanceCo
 
 def open_loop(sim: RemovalSim) -> BalanceController:
     """No balance correction: the key postures and their feedforward only (a baseline)."""
-    return pi_only(sim, 0.0, 0.0)
+    return presets.named_controller("open-loop", discrete_plants(sim.fits, sim.dt), design(sim))
 
 
 def pi_only(sim: RemovalSim, kp: float, ki: float) -> BalanceController:
     """The PI ZMP compensator of Fig. 10 without the observer-based damping loop (K = L = 0)."""
-    c = controller(sim)
-    g = c.gains
-    z = jnp.zeros_like(g.kp)
-    return BalanceController(c.plant_d, dataclasses.replace(g, K=g.K * 0, L=g.L * 0, kp=z + kp, ki=z + ki))
+    return presets.named_controller("pi", discrete_plants(sim.fits, sim.dt), design(sim), pi=(kp, ki))
 
 
-CONTROLLERS = ("open-loop", "pi", "damping", "paper")
+CONTROLLERS = tuple(n for n in presets.CONTROLLERS if n != "lqr")
+"""The humanoid's controllers: the shared names of :mod:`reach_jax.balance.presets` but the LQR."""
 
 
 def named_controller(sim: RemovalSim, name: str) -> BalanceController:
     """``open-loop``; ``pi`` (the PI compensator alone, k_i 0.3); ``damping`` (observer and damping loop,
     no PI); ``paper`` (damping loop and PI, :func:`design`'s defaults: the cooperative controller of Fig. 10)."""
-    from reach_jax.errors import UnknownNameError
-
-    if name == "open-loop":
-        return open_loop(sim)
-    if name == "pi":
-        return pi_only(sim, 0.0, 0.3)
-    if name == "damping":
-        return controller(sim, design(sim, ki=0.0))
-    if name == "paper":
-        return controller(sim)
-    raise UnknownNameError(f"unknown controller {name!r}: expected one of {CONTROLLERS}")
+    if name not in CONTROLLERS:
+        raise UnknownNameError(f"unknown controller {name!r}: expected one of {CONTROLLERS}")
+    return presets.named_controller(name, discrete_plants(sim.fits, sim.dt), design(sim), pi=(0.0, 0.3))
 
 
 # ----------------------------------------------------------------------------- key postures
@@ -464,8 +452,7 @@ def _simulator(sim: RemovalSim, mx, keys_qpos, keys_ff, box_xy, box_mass):
     dt = sim.dt
 
     def zmp_of(d):
-        sd = jnp.stack([d.sensordata[a : a + 3] for a in sim.sensor_adr]).reshape(2, 2, 3)
-        return zmp_from_sensors(sd[:, 0], sd[:, 1], d.site_xpos[feet], d.site_xmat[feet].reshape(2, 3, 3))
+        return zmp_at(d, sim.sensor_adr, rg.foot_sites)
 
     def step(carry, k, ctrl: BalanceController):
         d, cs, rel_prev = carry

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from reach_jax.errors import InvalidParameterError
-from reach_jax.humanoid.adapter import MjcfSource, _id, _kinematics, arm_chain, reference_frame, reference_qpos
+from reach_jax.humanoid.adapter import MjcfSource, arm_chain, kinematics_at, name_id, reference_frame, reference_qpos
 from reach_jax.robot import HumanoidModel
 
 
@@ -38,7 +38,7 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-def _foot_geoms(m, foot_body: int) -> list[int]:
+def foot_geoms(m, foot_body: int) -> list[int]:
     """Geoms of the foot's subtree that touch the floor: in a contact pair, or colliding by contype."""
     in_pairs = set(m.pair_geom1.tolist()) | set(m.pair_geom2.tolist())
     bodies = {foot_body} | {b for b in range(m.nbody) if _is_descendant(m, b, foot_body)}
@@ -141,7 +141,7 @@ def _build(robot: HumanoidModel) -> Rig:
         home = np.array(m.qpos0)
     else:
         home = np.array(m.key(source.keyframe).qpos)
-    root = _id(m, "body", source.root_body)
+    root = name_id(m, "body", source.root_body)
     root_qadr = int(m.jnt_qposadr[m.body_jntadr[root]])
     hinges = [j for j in range(m.njnt) if int(m.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_HINGE)]
     joint_qadr = np.array([m.jnt_qposadr[j] for j in hinges])
@@ -151,23 +151,23 @@ def _build(robot: HumanoidModel) -> Rig:
     arm_qadr, arm_sign, arm_offset, R_palm0, palm_site = {}, {}, {}, {}, {}
     for hand in ("right", "left"):
         chain, _, offset, R0 = arm_chain(m, source, hand)
-        arm_qadr[hand] = np.array([m.jnt_qposadr[_id(m, "joint", j)] for j in source.arm(hand)])
+        arm_qadr[hand] = np.array([m.jnt_qposadr[name_id(m, "joint", j)] for j in source.arm(hand)])
         ref_axes = np.asarray(right.axes if hand == "right" else mirrored, np.float64)
         arm_sign[hand] = np.sign(np.sum(np.asarray(chain.axes, np.float64) * ref_axes, axis=1))
         arm_offset[hand] = offset
         R_palm0[hand] = R0
-        palm_site[hand] = _id(m, "site", source.palm_site(hand))
+        palm_site[hand] = name_id(m, "site", source.palm_site(hand))
     # feet and torso at the keyframe pose with waist zero (the pose the sequence starts from)
     q0 = home.copy()
     for name in source.waist:
-        q0[m.jnt_qposadr[_id(m, "joint", name)]] = 0.0
+        q0[m.jnt_qposadr[name_id(m, "joint", name)]] = 0.0
     q0[root_qadr + 3 : root_qadr + 7] = (1.0, 0.0, 0.0, 0.0)
-    d = _kinematics(m, q0)
-    foot_sites = np.array([_id(m, "site", f) for f in source.feet])
-    torso = _id(m, "body", source.torso_body)
+    d = kinematics_at(m, q0)
+    foot_sites = np.array([name_id(m, "site", f) for f in source.feet])
+    torso = name_id(m, "body", source.torso_body)
     pts = []
     for s in foot_sites:
-        for g in _foot_geoms(m, m.site_bodyid[s]):
+        for g in foot_geoms(m, m.site_bodyid[s]):
             pts.append(_geom_footprint(m, d, g))
     if not pts:
         raise InvalidParameterError(f"no floor-contact geoms found on the feet {source.feet}")
@@ -200,7 +200,7 @@ def rig(robot: HumanoidModel) -> Rig:
     """The :class:`Rig` of a model derived from an MJCF (cached per model)."""
     if robot.source is None:
         raise InvalidParameterError(
-            f"robot {robot.name!r} has no MJCF source: use reach_jax.humanoid.g1(), apollo() or HumanoidModel.from_mjcf"
+            f"robot {robot.name!r} has no MJCF source: use reach_jax.humanoid.g1(), apollo() or from_mjcf()"
         )
     key = robot.fingerprint()
     if key not in _RIGS:

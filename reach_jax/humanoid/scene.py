@@ -21,8 +21,8 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from reach_jax.humanoid.adapter import _id
-from reach_jax.humanoid.rig import Rig, _foot_geoms
+from reach_jax.humanoid.adapter import name_id
+from reach_jax.humanoid.rig import Rig, foot_geoms
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,10 +59,10 @@ def default_box_half(rg: Rig) -> tuple[float, float, float]:
 def _leg_joints(m, rg: Rig) -> tuple[set[int], set[int]]:
     """(hip and knee joints, ankle joints) of both legs, as joint ids."""
     src = rg.source
-    ankles = {_id(m, "joint", j) for j in (*src.ankle_pitch, *src.ankle_roll)}
+    ankles = {name_id(m, "joint", j) for j in (*src.ankle_pitch, *src.ankle_roll)}
     legs = set()
     for hip in src.hip_pitch:  # every hinge between the root and the ankle pitch, both legs
-        b = m.jnt_bodyid[_id(m, "joint", hip)]
+        b = m.jnt_bodyid[name_id(m, "joint", hip)]
         while m.body_parentid[b] != rg.root_body:
             b = m.body_parentid[b]
         for j in range(m.njnt):
@@ -78,7 +78,7 @@ def removal_model(rg: Rig, options: SceneOptions = SceneOptions()) -> mujoco.MjM
     """The scene's ``mujoco.MjModel`` (see the module docstring)."""
     spec = rg.source.spec()
     m0 = rg.m
-    feet = {m0.geom(g).name for s in rg.foot_sites for g in _foot_geoms(m0, m0.site_bodyid[s])}
+    feet = {m0.geom(g).name for s in rg.foot_sites for g in foot_geoms(m0, m0.site_bodyid[s])}
     planes = [m0.geom(g).name for g in range(m0.ngeom) if m0.geom_bodyid[g] == 0 and m0.geom_type[g] == 0]
     if not planes:
         raise ValueError("the scene has no floor plane")

@@ -24,7 +24,7 @@ import numpy as np
 import optax
 
 from reach_jax.balance.controller import DesignParams
-from reach_jax.balance.tune import _TUNED, descend, design_to_params, params_to_design
+from reach_jax.balance.tune import TUNED, descend, design_to_params, params_to_design
 from reach_jax.errors import InvalidParameterError
 from reach_jax.humanoid import removal
 from reach_jax.linalg import full_precision
@@ -104,8 +104,8 @@ def tune(
     d_ft = max(abs(float(removal.controller(sim).plant_d.D[i])) for i in range(2))
     lo = {"wn": 1.0, "zeta": 0.2, "wn_obs": 2.0, "zeta_obs": 0.2, "kp": 1e-4, "ki": 1e-3}
     hi = {"wn": 60.0, "zeta": 2.0, "wn_obs": 150.0, "zeta_obs": 2.0, "kp": 0.5 / d_ft, "ki": 20.0}
-    lo = jnp.log(f32([lo[f] for f in _TUNED for _ in range(2)]))
-    hi = jnp.log(f32([hi[f] for f in _TUNED for _ in range(2)]))
+    lo = jnp.log(f32([lo[f] for f in TUNED for _ in range(2)]))
+    hi = jnp.log(f32([hi[f] for f in TUNED for _ in range(2)]))
     theta = jnp.clip(theta, lo, hi)
     args = (removal.mjx_model(sim), f32(keys.qpos), ff, f32(xy), f32(masses), u_max)
     fn = _value_and_grad(sim, window)
