@@ -9,6 +9,7 @@ the reaching motion to it, and exact derivatives of the selected posture.
 
 from reach_jax import energy, implicit, motion
 from reach_jax.arm import ArmIKOptions, arm_ik
+from reach_jax.batch import select_postures, select_postures_two_hands, solve_pelvis
 from reach_jax.cache import cache_dir, enable_compilation_cache
 from reach_jax.energy import EnergyOptions, motion_energy, pelvis_torques, posture_energy
 from reach_jax.errors import (
@@ -24,15 +25,7 @@ from reach_jax.manipulability import manipulability, manipulability_from_jacobia
 from reach_jax.motion import Motion, MotionOptions, reaching_motion, reaching_motions
 from reach_jax.posture import constraint, energies_of_postures, energy_of_posture, kkt_residual, objective
 from reach_jax.robot import ArmChain, HumanoidModel, drc_hubo
-from reach_jax.selection import (
-    PostureSolution,
-    select_posture,
-    select_posture_two_hands,
-    select_postures,
-    select_postures_two_hands,
-    solve_pelvis,
-    solve_pelvis_one,
-)
+from reach_jax.selection import PostureSolution, select_posture, select_posture_two_hands, solve_pelvis_one
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
 from reach_jax.table import ReachTable, build_table, load_table, lookup_band, lookup_l0, reach_table, save_table

@@ -1,9 +1,8 @@
-"""Posture selection end to end: table lookup → pelvis solve → arm IK → manipulability check.
+"""Posture selection end to end, for one target: table lookup → pelvis solve → arm → manipulability check.
 
-Single-instance, pure functions (``solve_pelvis_one``, ``select_posture``,
-``select_posture_two_hands``) and their jitted, vmapped batch wrappers
-(``solve_pelvis``, ``select_postures``, ``select_postures_two_hands``) with
-eager validation. Under jit nothing raises: each lane has a
+Single-instance, pure functions (``solve_pelvis_one``, ``select_posture``, ``select_posture_two_hands``)
+and :class:`PostureSolution`. Their batched entry points (``solve_pelvis``, ``select_postures``,
+``select_postures_two_hands``) live in :mod:`reach_jax.batch`. Under jit nothing raises: each lane has a
 :class:`~reach_jax.Status`, and a lane's NaN input never reaches another lane.
 """
 
@@ -16,21 +15,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax import sharding
-from reach_jax import validate as V
-from reach_jax.arm import ArmIKOptions, resolve_method, seed_configs, solve_arm
-from reach_jax.errors import InvalidParameterError, ShapeError, UnknownNameError
+from reach_jax.arm import ArmIKOptions, seed_configs, solve_arm
 from reach_jax.implicit import attach
 from reach_jax.kinematics import shoulder_position
 from reach_jax.linalg import full_precision, keep, one_like
 from reach_jax.posture import energy_term, total_objective
-from reach_jax.refine import MODES as REFINE_MODES
-from reach_jax.refine import RefineOptions, refine_best, target_pose
-from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
-from reach_jax.sharding import Devices
-from reach_jax.solver import SolverOptions, combine_starts, lm_pelvis, needs_fallback
+from reach_jax.refine import target_pose
+from reach_jax.robot import HANDS, Hand, HumanoidModel
+from reach_jax.solver import PelvisProblem, SolverOptions, lm_pelvis
 from reach_jax.status import Status
-from reach_jax.table import ReachTable, lookup_band, lookup_l0, nearest_q, reach_table
+from reach_jax.table import ReachTable, lookup_band, lookup_l0, nearest_q
 
 
 @jax.tree_util.register_dataclass
@@ -113,29 +107,27 @@ def _pelvis(
                 H = jax.hessian(energy)(t)
                 return v, [g[i] for i in range(3)], [[H[i, k] for k in range(3)] for i in range(3)]
 
-        return lm_pelvis(
-            [[targets[j, k] for k in range(3)] for j in range(len(hands))],
-            [l0s[j] for j in range(len(hands))],
-            [theta0[i] for i in range(3)],
-            [weights[i] for i in range(3)],
-            [f(robot.d12_signed(h)) for h in hands],
-            f(robot.lb),
-            f(robot.theta01),
-            [f(robot.theta_min[i]) for i in range(3)],
-            [f(robot.theta_max[i]) for i in range(3)],
-            options,
-            extra,
+        problem = PelvisProblem(
+            targets=[[targets[j, k] for k in range(3)] for j in range(len(hands))],
+            l0=[l0s[j] for j in range(len(hands))],
+            theta0=[theta0[i] for i in range(3)],
+            weights=[weights[i] for i in range(3)],
+            d12=[f(robot.d12_signed(h)) for h in hands],
+            lb=f(robot.lb),
+            theta01=f(robot.theta01),
+            lo=[f(robot.theta_min[i]) for i in range(3)],
+            hi=[f(robot.theta_max[i]) for i in range(3)],
         )
+        return lm_pelvis(problem, options, extra)
 
     data = (targets, l0s, theta0, weights, payload, robot)
     if not options.implicit_diff:
         return solve(*data)
     out = solve(*jax.lax.stop_gradient(data))
-    Q = jax.lax.stop_gradient(jnp.concatenate([out["theta"], out["lam"]]))
-    Q = attach(Q, out["active"], out["status"], data, hands, spec)
-    out = dict(out, theta=Q[:3], lam=Q[3:], kkt=jax.lax.stop_gradient(out["kkt"]))
-    out["objective"] = total_objective(Q[:3], targets, theta0, weights, payload, robot, hands, *spec)
-    return out
+    Q = jax.lax.stop_gradient(jnp.concatenate([out.theta, out.lam]))
+    Q = attach(Q, out.active, out.status, data, hands, spec)
+    objective = total_objective(Q[:3], targets, theta0, weights, payload, robot, hands, *spec)
+    return out._replace(theta=Q[:3], lam=Q[3:], kkt=jax.lax.stop_gradient(out.kkt), objective=objective)
 
 
 _SAFE_TARGET = (0.3, -0.3, 0.6)
@@ -186,12 +178,12 @@ def solve_pelvis_one(
     out = _pelvis(target[None], l0[None], theta0, weights, payload, robot, (hand,), options)
     nan = jnp.asarray(jnp.nan, theta0.dtype)
     return PostureSolution(
-        theta=jnp.where(finite, out["theta"], nan),
-        lam=jnp.where(finite, out["lam"][0], nan),
+        theta=jnp.where(finite, out.theta, nan),
+        lam=jnp.where(finite, out.lam[0], nan),
         l0=jnp.where(finite, l0, nan),
-        status=jnp.where(finite, out["status"], Status.NONFINITE_INPUT).astype(jnp.int32),
-        iterations=jnp.where(finite, out["iterations"], -1),
-        kkt=jnp.where(finite, out["kkt"], nan),
+        status=jnp.where(finite, out.status, Status.NONFINITE_INPUT).astype(jnp.int32),
+        iterations=jnp.where(finite, out.iterations, -1),
+        kkt=jnp.where(finite, out.kkt, nan),
     )
 
 
@@ -250,7 +242,7 @@ def select_posture(
             the same distance. "paper": equal to the band's far end, l0 = g⁻¹(mm_des)
             (eq. 2.3, the paper).
     """
-    sol, _ = _select_passes(
+    sol, _ = select_passes(
         target, mm_des, orientation, theta0, weights, robot, table, hand, options, ik_options, mm_rtol, passes,
         payload, reach,
     )  # fmt: skip
@@ -258,7 +250,7 @@ def select_posture(
 
 
 @full_precision
-def _select_passes(
+def select_passes(
     target, mm_des, orientation, theta0, weights, robot, table, hand, options, ik_options, mm_rtol, passes, payload,
     reach, retry=None,
 ):  # fmt: skip
@@ -272,7 +264,7 @@ def _select_passes(
 
     # the nearest distance only moves a retry's l0 (frac > 0): one pass from the start needs none
     first_only = retry is None and passes == 1
-    d_near = _nearest_distance(tgt, robot, hand) if reach == "band" and not first_only else None
+    d_near = nearest_distance(tgt, robot, hand) if reach == "band" and not first_only else None
 
     def one_pass(ask, frac):
         l0, mm_ok = _shoulder_distance(table, ask, rpy, tgt, theta0, robot, hand, reach, frac, d_near)
@@ -346,7 +338,7 @@ def _shoulder_distance(table, mm_des, rpy, target, theta0, robot, hand, reach: s
     ``frac`` ∈ [0, 1] ("band" only): that fraction of the way from the first choice (the standing distance
     clipped to the band) to the retry target, for a retry. The target is the band's middle, or, where the
     pelvis cannot bring the shoulder that close, ``d_near`` (the nearest distance it reaches,
-    :func:`_nearest_distance`) plus ``_NEAR_SLACK``, within the band.
+    :func:`nearest_distance`) plus ``_NEAR_SLACK``, within the band.
     """
     if reach == "paper":
         return lookup_l0(table, mm_des, rpy)
@@ -359,7 +351,7 @@ def _shoulder_distance(table, mm_des, rpy, target, theta0, robot, hand, reach: s
 
 
 @full_precision
-def _nearest_distance(target, robot: HumanoidModel, hand: str, n: int = _NEAR_GRID):
+def nearest_distance(target, robot: HumanoidModel, hand: str, n: int = _NEAR_GRID):
     """The least shoulder-to-target distance (m) over pitch × yaw within the bounds, the height at each node in
     closed form (θ1 = T_z − P_z(θ1 = 0), clipped to its bounds; eq. 2.6): an n × n grid over the bounds, then
     an n × n grid one coarse step either side of its best node. A distance the pelvis reaches exactly (at the
@@ -425,8 +417,8 @@ def select_posture_two_hands(
     l0 = jnp.stack([lk[0][0], lk[1][0]])
     mm_ok = lk[0][1] & lk[1][1]
     out = _pelvis(tg, l0, th0, w, jnp.where(finite, payload, 0.0), robot, HANDS, options)
-    arms = [_arm(tg[j], out["theta"], rpy[j], l0[j], tables[j], robot, HANDS[j], ik_options) for j in range(2)]
-    status = out["status"]
+    arms = [_arm(tg[j], out.theta, rpy[j], l0[j], tables[j], robot, HANDS[j], ik_options) for j in range(2)]
+    status = out.status
     for j in range(2):
         status = _arm_status(status, mm_ok, arms[j][1], arms[j][2], mm_safe[j], mm_rtol)
     nan = jnp.asarray(jnp.nan, th0.dtype)
@@ -435,497 +427,13 @@ def select_posture_two_hands(
         return jnp.where(finite, x, nan)
 
     return PostureSolution(
-        theta=mask(out["theta"]),
-        lam=mask(out["lam"]),
+        theta=mask(out.theta),
+        lam=mask(out.lam),
         l0=mask(l0),
         status=jnp.where(finite, status, Status.NONFINITE_INPUT).astype(jnp.int32),
-        iterations=out["iterations"],
-        kkt=mask(out["kkt"]),
+        iterations=out.iterations,
+        kkt=mask(out.kkt),
         q_arm=mask(jnp.stack([a[0] for a in arms])),
         mm=mask(jnp.stack([a[2] for a in arms])),
         hand_error=mask(jnp.maximum(arms[0][3], arms[1][3])),
     )
-
-
-# ----------------------------------------------------------------------------- batch wrappers
-
-
-def _mask_invalid(sol: PostureSolution) -> PostureSolution:
-    """NaN in the posture fields (θ, λ, q_arm, mm, hand_error) of every lane whose status is not a valid answer.
-
-    A failed lane's last iterate is no answer, and it depends on how the lane was solved (the
-    fallback's chunking): the batched entry points never return it. ``status``, ``l0``, ``kkt`` and
-    ``iterations`` stay, to tell why.
-    """
-    ok = Status.is_ok_jax(sol.status)
-
-    def nan(x):
-        if x is None:
-            return None
-        keep = ok.reshape(ok.shape + (1,) * (x.ndim - ok.ndim))
-        return jnp.where(keep, x, jnp.asarray(jnp.nan, x.dtype))
-
-    return dataclasses.replace(
-        sol, theta=nan(sol.theta), lam=nan(sol.lam), q_arm=nan(sol.q_arm), mm=nan(sol.mm),
-        hand_error=nan(sol.hand_error),
-    )  # fmt: skip
-
-
-def _finish(sol: PostureSolution, invalid: str) -> PostureSolution:
-    return _mask_invalid(sol) if invalid == "nan" else sol
-
-
-@functools.partial(jax.jit, static_argnames=("hand", "options"))
-def _solve_pelvis_batch(targets, l0, theta0, weights, payload, robot, hand, options):
-    def one(t, l, t0, w, p):
-        return solve_pelvis_one(t, l, t0, w, robot, hand, options, p)
-
-    return _mask_invalid(jax.vmap(one)(targets, l0, theta0, weights, payload))
-
-
-_LANE_FIELDS = ("theta", "lam", "l0", "status", "iterations", "kkt", "q_arm", "mm", "hand_error")
-"""The per-lane fields of a single-hand PostureSolution, as the host paths write lanes back."""
-
-_SELECT_STATIC = ("hand", "options", "ik_options", "mm_rtol", "invalid", "reach", "refine", "refine_options")
-
-
-@functools.partial(jax.jit, static_argnames=_SELECT_STATIC)
-def _select_batch(
-    targets, mm_des, orientation, theta0, weights, payload, robot, table, hand, options, ik_options, mm_rtol,
-    invalid="nan", reach="band", refine="off", refine_options=RefineOptions(),
-):  # fmt: skip
-    def one(t, m, o, t0, w, p):
-        return select_posture(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, payload=p, reach=reach)
-
-    args = (targets, mm_des, orientation, theta0, weights)
-    sol = jax.vmap(one)(*args, payload)
-    if refine != "off":  # in every lane: the program that runs on accelerators and under a user's jit
-        out = _refine_lanes(*args, sol.theta, sol.q_arm, robot, hand, refine_options, ik_options, mm_rtol)
-        sol = _take_refined(sol, out, args[0], args[3], args[4], robot, hand, refine)
-    return _finish(sol, invalid)
-
-
-def _refine_lanes(targets, mm_des, orientation, theta0, weights, theta_s, q_s, robot, hand, options, ik_options,
-                  mm_rtol):  # fmt: skip
-    def one(t, m, o, t0, w, th, q):
-        return refine_best(t, m, o, th, q, t0, w, robot, hand, options, ik_options, mm_rtol)
-
-    return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, theta_s, q_s)
-
-
-_refine_batch = jax.jit(_refine_lanes, static_argnames=("hand", "options", "ik_options", "mm_rtol"))
-
-
-def _take_refined(sol: PostureSolution, out: dict, targets, theta0, weights, robot, hand, mode: str):
-    """``sol`` with the refined posture in the lanes where it is valid and the two-stage answer is not
-    (``mode`` "failed"), or also where it is lower (``mode`` "all"). Such lanes get status REFINED, the shoulder
-    distance reached as ``l0``, and NaN λ and KKT error (no reduced problem was solved)."""
-    ok = Status.is_ok_jax(sol.status)
-    current = jnp.sum(weights * (sol.theta - theta0) ** 2, axis=-1)
-    better = ~ok | ((mode == "all") & (out["objective"] < current))
-    take = out["valid"] & better & (sol.status != Status.NONFINITE_INPUT)
-    dist = jnp.linalg.norm(targets - shoulder_position(out["theta"], robot, hand), axis=-1)
-    nan = jnp.full_like(sol.kkt, jnp.nan)
-
-    def pick(new, old):
-        return jnp.where(take.reshape(take.shape + (1,) * (old.ndim - take.ndim)), new.astype(old.dtype), old)
-
-    return dataclasses.replace(
-        sol, theta=pick(out["theta"], sol.theta), q_arm=pick(out["q"], sol.q_arm), mm=pick(out["mm"], sol.mm),
-        hand_error=pick(out["hand_error"], sol.hand_error), l0=pick(dist, sol.l0), lam=pick(nan, sol.lam),
-        kkt=pick(nan, sol.kkt), iterations=pick(jnp.full_like(sol.iterations, -1), sol.iterations),
-        status=pick(jnp.full_like(sol.status, Status.REFINED), sol.status),
-    )  # fmt: skip
-
-
-def _refine_on_host(sol: PostureSolution, args, robot, hand, mode, options, ik_options, mm_rtol):
-    """The refinement of the lanes that need it only (all finite lanes for "all"), compacted into chunks of
-    _FALLBACK_CHUNK lanes and a last one of the next power of two (at least 64) of the lanes left, so that
-    padding costs at most as much as the lanes themselves and few sizes are ever compiled."""
-    status = np.asarray(sol.status)
-    lanes = status != Status.NONFINITE_INPUT
-    if mode == "failed":
-        lanes &= ~Status.is_ok(status)
-    ids = np.nonzero(lanes)[0]
-    if ids.size == 0:
-        return sol
-    host = [np.asarray(a) for a in args[:5]] + [np.asarray(sol.theta), np.asarray(sol.q_arm)]
-    outs = []
-    for s in range(0, ids.size, _FALLBACK_CHUNK):
-        part = ids[s : s + _FALLBACK_CHUNK]
-        idx = _padded(part, min(_FALLBACK_CHUNK, _bucket(part.size)))
-        out = _refine_batch(*[jnp.asarray(a[idx]) for a in host], robot, hand, options, ik_options, mm_rtol)
-        outs.append(jax.tree_util.tree_map(lambda v, k=part.size: np.asarray(v)[:k], out))
-    out = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
-    part_sol = jax.tree_util.tree_map(lambda v: None if v is None else jnp.asarray(np.asarray(v)[ids]), sol)
-    a = [jnp.asarray(np.asarray(x)[ids]) for x in (args[0], args[3], args[4])]
-    new = _take_refined(part_sol, jax.tree_util.tree_map(jnp.asarray, out), a[0], a[1], a[2], robot, hand, mode)
-    full = jax.tree_util.tree_map(np.array, sol)
-    for name in _LANE_FIELDS:
-        getattr(full, name)[ids] = np.asarray(getattr(new, name))
-    return jax.tree_util.tree_map(jnp.asarray, full)
-
-
-@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "reach", "passes"))
-def _select_state_batch(
-    targets, mm_des, orientation, theta0, weights, payload, ask, frac, robot, table, hand, options, ik_options, mm_rtol,
-    reach="band", passes=1,
-):  # fmt: skip
-    """``passes`` passes of ``_select_passes`` per lane from the retry state (ask, frac); unmasked.
-    ``ask`` and ``frac`` None: from the start (the first pass)."""
-
-    def one(t, m, o, t0, w, p, *state):
-        retry = tuple(state) if state else None
-        return _select_passes(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, passes, p, reach, retry)
-
-    state = () if ask is None else (ask, frac)
-    return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload, *state)
-
-
-def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reach, devices) -> PostureSolution:
-    """select_postures on the CPU: one pass in every lane, then further passes for the unsettled lanes only.
-
-    The same passes and the same answers as the in-lane loop of :func:`select_posture`, at the cost of the
-    lanes that need them (a few per cent). Programs are compiled per bucket of lanes, not per N: up to 4096
-    lanes, one program of the next power of two (at least 64) runs the first pass and the retries. Above, the
-    first pass runs in chunks of 8192 lanes and skips what only a retry reads (the nearest distance), and the
-    retries run in chunks of 4096 lanes: two programs for every such N, compiled with the first call.
-    """
-    mm = args[1]
-    static = (robot, table, hand, options, ik_options, mm_rtol, reach)
-    n = int(mm.shape[0])
-    host = [np.asarray(a) for a in args]
-
-    def lanes(idx):
-        return [jnp.asarray(a[idx]) for a in host]
-
-    def first(ids, size, fresh):  # the first pass; ``fresh``: the program without a retry state
-        x = lanes(_padded(ids, size))
-        state = [None, None] if fresh else [x[1], jnp.zeros(size, mm.dtype)]
-        out = sharding.call(_select_state_batch, x + state, static, devices)
-        return jax.tree_util.tree_map(lambda v: np.asarray(v)[: ids.size], out)
-
-    if n <= _FALLBACK_CHUNK:
-        chunk = _bucket(n)
-        sol, (ask, frac, settled) = first(np.arange(n), chunk, fresh=False)
-    else:
-        chunk = _FALLBACK_CHUNK
-        parts = [first(np.arange(s, min(s + _FIRST_CHUNK, n)), _FIRST_CHUNK, fresh=True)
-                 for s in range(0, n, _FIRST_CHUNK)]  # fmt: skip
-        sol, (ask, frac, settled) = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
-    key = ("select", chunk, str(mm.dtype), robot.name, table.robot_key, hand, options, ik_options, mm_rtol, reach)
-    if n > _FALLBACK_CHUNK and key not in _FALLBACK_COMPILED:  # compiled with the first call: later calls never do
-        z = np.zeros(chunk, int)
-        _select_state_batch(*lanes(z), mm[z], jnp.zeros(chunk, mm.dtype), *static)
-        _FALLBACK_COMPILED.add(key)
-    state = [np.array(x) for x in (ask, frac, settled)]
-    out = None
-    for _ in range(PASSES - 1):
-        redo = np.nonzero(~state[2])[0]
-        if redo.size == 0:
-            break
-        out = out if out is not None else jax.tree_util.tree_map(np.array, sol)
-        for s in range(0, redo.size, chunk):
-            ids = redo[s : s + chunk]
-            idx = _padded(ids, chunk)
-            alt, st = _select_state_batch(*lanes(idx), jnp.asarray(state[0][idx]), jnp.asarray(state[1][idx]), *static)
-            k = ids.size
-            for name in _LANE_FIELDS:
-                getattr(out, name)[ids] = np.asarray(getattr(alt, name))[:k]
-            for j in range(3):
-                state[j][ids] = np.asarray(st[j])[:k]
-    return jax.tree_util.tree_map(jnp.asarray, sol if out is None else out)
-
-
-@functools.partial(jax.jit, static_argnames=("options", "ik_options", "mm_rtol"))
-def _select_two_batch(
-    targets, mm_des, orientations, theta0, weights, payload, robot, tables, options, ik_options, mm_rtol
-):
-    def one(t, m, o, t0, w, p):
-        return select_posture_two_hands(t, m, o, t0, w, robot, tables, options, ik_options, mm_rtol, payload=p)
-
-    return _mask_invalid(jax.vmap(one)(targets, mm_des, orientations, theta0, weights, payload))
-
-
-INVALID = ("nan", "keep")
-
-
-def _common(targets, theta0, weights, robot, *extra):
-    robot = robot if robot is not None else drc_hubo()
-    if not V.traced(robot):
-        robot.validate()
-    t = V.points(targets)
-    n = t.shape[0]
-    th0 = V.per_lane(theta0, n, "theta0", 3, default=np.zeros(3))
-    w = V.per_lane(weights, n, "weights", 3, default=np.ones(3))
-    V.positive(w, "weights")
-    if theta0 is not None:  # the default, the model's reference posture, may lie outside a Menagerie robot's bounds
-        V.within_bounds(th0, robot.theta_min, robot.theta_max, "theta0", ("θ1 (m)", "θ2 (rad)", "θ3 (rad)"))
-    dtype = V.float_dtype(targets, theta0, weights, *extra)
-    return robot.astype(dtype), t, n, th0, w, dtype
-
-
-def solve_pelvis(
-    targets,
-    l0,
-    theta0=None,
-    weights=None,
-    robot: HumanoidModel | None = None,
-    hand: Hand = "right",
-    options: SolverOptions | None = None,
-    payload=None,
-    devices: Devices = None,
-) -> PostureSolution:
-    """Batched reduced solve with explicit l0 (eq. 2.7–2.12, bounded).
-
-    Args:
-        targets: (N, 3) or (3,) reaching points (m).
-        l0: scalar or (N,) shoulder-to-target distances (m), > 0.
-        theta0: (3,) or (N, 3) initial postures, within the pelvis bounds; default zeros, the
-            model's reference posture (standing; a Menagerie robot's straight-legged reference
-            can lie above its θ1 bound, and the solve then starts from it clipped).
-        weights: (3,) or (N, 3) W_S of eq. 2.17 (> 0); default ones.
-        robot: default :func:`reach_jax.drc_hubo`. hand: "right" or "left".
-        options: solver settings; ``SolverOptions(objective="energy")``
-            selects the energy-optimal posture (§2.3).
-        payload: scalar or (N,) kg in the hand (≥ 0), for the energy
-            objective; default 0.
-        devices: split the batch over several devices (``"all"``, a count,
-            devices or a mesh; :mod:`reach_jax.sharding`); default the default device.
-
-    Composable: it can be called inside ``jax.jit``, ``jax.vmap`` and
-    ``jax.grad`` / ``jax.jacfwd`` (derivatives by the implicit function theorem,
-    zero for lanes without a valid answer). Called eagerly on the CPU, the
-    fallback start re-runs only the failed lanes (compacted on the host, same
-    answers); traced, both starts run in every lane, and value checks give way
-    to per-lane statuses.
-
-    Returns:
-        :class:`PostureSolution` with leading axis N (q_arm, mm, hand_error None).
-    """
-    check_hand(hand)
-    robot, t, n, th0, w, dtype = _common(targets, theta0, weights, robot, l0)
-    l0a = V.per_lane(l0, n, "l0")
-    V.positive(l0a, "l0")
-    to = functools.partial(V.to_jax, dtype=dtype)
-    args = [to(t), to(l0a), to(th0), to(w), to(_payload(payload, n))]
-    options = options or SolverOptions()
-    sharding.resolve_devices(devices)  # bad names raise before any work
-    if not _host_fallback_for(options) or V.traced(args, robot):  # traced: both starts in-lane
-        return sharding.call(_solve_pelvis_batch, args, (robot, hand, options), devices)
-    sol = sharding.call(_solve_pelvis_batch, args, (robot, hand, dataclasses.replace(options, starts=1)), devices)
-    return _fallback_start(sol, args, robot, hand, options)  # failed lanes were NaN already; re-solved ones merge in
-
-
-def _host_fallback_for(options: SolverOptions) -> bool:
-    """Whether :func:`solve_pelvis` compacts the second start onto the failed lanes (CPU, energy objectives:
-    the displacement objective keeps the lower of both starts' minima, so both run in every lane)."""
-    return options.starts > 1 and options.objective != "displacement" and host_fallback()
-
-
-def host_fallback() -> bool:
-    """Whether :func:`solve_pelvis` runs its second start on the failed lanes only (host-side), or in every lane.
-
-    On the CPU, compacting the few per cent of failed lanes on the host and
-    re-running only them is cheaper than a second start in every lane (1.30e6
-    against 6.3e5–7.0e5 targets/s at 1e6 lanes, 2 cores). On an accelerator the
-    round trip costs more than the arithmetic (H100, 1e7 lanes: 1.9 s with the
-    host fallback, against ~4 ms for one start), so both starts run in every
-    lane, in one program (the same rule, ``combine_starts``, picks the answer).
-    """
-    return jax.default_backend() == "cpu"
-
-
-def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOptions) -> PostureSolution:
-    """Re-run only the lanes the first start failed, from the other start, and merge (``combine_starts``).
-
-    The same rule as the in-lane fallback of ``solve_pelvis_one``, at the cost
-    of the failed lanes only. They run in chunks of one fixed size per batch
-    size N (⌈N/8⌉ capped at 4096, the last chunk padded): the first start
-    fails on a few per cent of lanes, so one chunk of N/8 usually holds them
-    all (a chunk of N made a 1,000-lane energy solve cost two full batches,
-    785 ms instead of ~440 ms). That program is compiled with the first call
-    of each batch shape, so a second call never compiles.
-    """
-    status = np.asarray(sol.status)
-    redo = np.nonzero(needs_fallback(status) & (status != Status.NONFINITE_INPUT))[0]
-    chunk = min(-(-status.shape[0] // 8), _FALLBACK_CHUNK)
-    other = dataclasses.replace(options, starts=1, start=options.fallback_start())
-    key = (chunk, str(args[0].dtype), robot.name, hand, other)
-    host = [np.asarray(a) for a in args]  # index on the host: no eager gather/slice programs to compile
-    if key not in _FALLBACK_COMPILED:  # compile it with the first call, so later calls never compile
-        _solve_pelvis_batch(*[jnp.asarray(a[np.zeros(chunk, int)]) for a in host], robot, hand, other)
-        _FALLBACK_COMPILED.add(key)
-    if redo.size == 0:
-        return sol
-    out = jax.tree_util.tree_map(np.array, sol)  # writable host copy
-    kkt = out.kkt
-    for s in range(0, redo.size, chunk):
-        ids = redo[s : s + chunk]
-        alt = _solve_pelvis_batch(*[jnp.asarray(a[_padded(ids, chunk)]) for a in host], robot, hand, other)
-        alt = jax.tree_util.tree_map(lambda x, k=ids.size: np.asarray(x)[:k], alt)
-        take = np.asarray(combine_starts(status[ids], kkt[ids], alt.status, alt.kkt))
-        for name in ("theta", "lam", "l0", "status", "iterations", "kkt"):
-            getattr(out, name)[ids[take]] = getattr(alt, name)[take]
-    return jax.tree_util.tree_map(jnp.asarray, out)
-
-
-_FALLBACK_CHUNK = 4096
-_FIRST_CHUNK = 8192  # select_postures' first pass above _FALLBACK_CHUNK lanes
-_MIN_BUCKET = 64  # the least lanes a host program is compiled for
-_FALLBACK_COMPILED: set = set()
-
-
-def _bucket(n: int) -> int:
-    """The lanes a host program is compiled for to hold ``n``: the next power of two, at least _MIN_BUCKET."""
-    return max(_MIN_BUCKET, 1 << (int(n) - 1).bit_length())
-
-
-def _padded(ids: np.ndarray, size: int) -> np.ndarray:
-    """Lane indices ``ids`` padded to ``size`` with copies of the first (the padding lanes are cut off after)."""
-    return np.concatenate([ids, np.full(size - ids.size, ids[0])])
-
-
-def select_postures(
-    targets,
-    mm_des,
-    robot: HumanoidModel | None = None,
-    hand: Hand = "right",
-    table: ReachTable | None = None,
-    orientation=None,
-    theta0=None,
-    weights=None,
-    options: SolverOptions | None = None,
-    ik_options: ArmIKOptions | None = None,
-    mm_rtol: float = MM_RTOL,
-    payload=None,
-    devices: Devices = None,
-    invalid: str = "nan",
-    reach: str = "band",
-    refine: str = "off",
-    refine_options: RefineOptions | None = None,
-) -> PostureSolution:
-    """Batched full posture selection (paper Fig. 4 plus arm IK), jitted.
-
-    Args:
-        targets: (N, 3) or (3,) reaching points (m, world frame).
-        mm_des: scalar or (N,) desired manipulability (eq. 2.1), > 0.
-        robot: default :func:`reach_jax.drc_hubo`. hand: "right" or "left".
-        table: the reach table for (robot, hand); default :func:`reach_table`
-            (built once, cached on disk).
-        orientation: (3,) or (N, 3) hand orientation (rad) in the reach frame,
-            within the table's angle range; default zeros.
-        theta0, weights, payload: as in :func:`solve_pelvis`.
-        options: solver settings, including the objective (displacement or energy).
-        mm_rtol: converged lanes have mm ≥ mm_des·(1 − mm_rtol).
-        devices: split the batch over several devices (:mod:`reach_jax.sharding`).
-        invalid: "nan" (default): lanes whose status is not a valid answer get NaN posture fields;
-            "keep": they keep the solver's last iterate (for diagnosis, never an answer).
-        reach: "band" (default) or "paper": how the table constrains the shoulder distance
-            (:func:`select_posture`).
-        ik_options: the arm stage (:class:`~reach_jax.arm.ArmIKOptions`); its method "auto" is decided here
-            for ``robot``'s arm: the closed form on an S-R-S arm (DRC-Hubo's), else the iterative IK.
-        refine: beyond the paper, the joint refinement of pelvis and arm (:mod:`reach_jax.refine`): "off"
-            (default: the two stages alone), "failed" (the lanes the two stages leave without a valid answer,
-            but a finite input), or "all" (every lane; the refined posture is kept where it is valid and the
-            two stages failed or it is lower). A kept lane has status ``REFINED``. On the CPU only the
-            lanes refined run it; on an accelerator or under a user's jit every lane does. Displacement
-            objective only.
-        refine_options: :class:`~reach_jax.refine.RefineOptions`.
-    """
-    check_hand(hand)
-    if invalid not in INVALID:
-        raise UnknownNameError(f"invalid: {invalid!r} is not one of {INVALID}")
-    if reach not in REACH:
-        raise UnknownNameError(f"reach: {reach!r} is not one of {REACH}")
-    if refine not in REFINE_MODES:
-        raise UnknownNameError(f"refine: {refine!r} is not one of {REFINE_MODES}")
-    if refine != "off" and options is not None and options.objective != "displacement":
-        raise InvalidParameterError(f"refine={refine!r} needs the displacement objective, not {options.objective!r}")
-    # unused when off: the default, so that the compiled program is keyed by what it runs
-    refine_options = RefineOptions() if refine == "off" or refine_options is None else refine_options
-    sharding.resolve_devices(devices)
-    base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
-    robot, t, n, th0, w, dtype = _common(targets, theta0, weights, base, mm_des)
-    table = table if table is not None else reach_table(base, hand)
-    table = (table if V.traced(base) else table.check(base, hand)).astype(dtype)
-    mm = V.per_lane(mm_des, n, "mm_des")
-    V.positive(mm, "mm_des")
-    rpy = _orientation(orientation, n, table)
-    to = functools.partial(V.to_jax, dtype=dtype)
-    args = [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))]
-    options, ik_options = options or SolverOptions(), resolve_method(ik_options or ArmIKOptions(), base.arm)
-    if host_fallback() and not V.traced(args, robot, table):  # retries for the unsettled lanes only
-        sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices)
-        if refine != "off":
-            sol = _refine_on_host(sol, args, robot, hand, refine, refine_options, ik_options, float(mm_rtol))
-        return _finish(sol, invalid)
-    static = (robot, table, hand, options, ik_options, float(mm_rtol), invalid, reach, refine, refine_options)
-    return sharding.call(_select_batch, args, static, devices)
-
-
-def select_postures_two_hands(
-    targets_right,
-    targets_left,
-    mm_des,
-    robot: HumanoidModel | None = None,
-    tables: tuple[ReachTable, ReachTable] | None = None,
-    orientations=None,
-    theta0=None,
-    weights=(1.0, 1.0, 100.0),
-    options: SolverOptions | None = None,
-    ik_options: ArmIKOptions | None = None,
-    mm_rtol: float = MM_RTOL,
-    payload=None,
-) -> PostureSolution:
-    """Two-hand reaching (Fig. 7c): one pelvis posture, each hand on its point.
-
-    The default W_S = (1, 1, 100) makes yaw expensive, as Fig. 7b does to keep
-    the torso square to an object held with both hands.
-
-    Args:
-        targets_right, targets_left: (N, 3) or (3,) points (m).
-        mm_des: scalar, (2,) [right, left] or (N, 2).
-        tables: (right, left) reach tables; default built/cached.
-        orientations: (2, 3) or (N, 2, 3) hand orientations (rad); default zeros.
-    """
-    base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
-    robot, tr, n, th0, w, dtype = _common(targets_right, theta0, weights, base, mm_des)
-    tl = V.points(targets_left, "targets_left")
-    if tl.shape != tr.shape:
-        raise ShapeError(f"targets_left: shape {tl.shape} differs from targets_right {tr.shape}")
-    if tables is None:
-        tables = (reach_table(base, "right"), reach_table(base, "left"))
-    tables = tuple((tb if V.traced(base) else tb.check(base, h)).astype(dtype) for tb, h in zip(tables, HANDS))
-    mm = V.per_lane(mm_des, n, "mm_des", 2)
-    V.positive(mm, "mm_des")
-    rpy = np.stack([_orientation(None if orientations is None else np.asarray(orientations)[..., j, :], n, tables[j])
-                    for j in range(2)], axis=1)  # fmt: skip
-    to = functools.partial(V.to_jax, dtype=dtype)
-    return _select_two_batch(
-        to(np.stack([tr, tl], axis=1)), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n)), robot, tables,
-        options or SolverOptions(), resolve_method(ik_options or ArmIKOptions(), base.arm), float(mm_rtol),
-    )  # fmt: skip
-
-
-def _payload(payload, n: int) -> np.ndarray:
-    """(N,) payload masses (kg), ≥ 0; default 0."""
-    p = V.per_lane(payload, n, "payload", default=0.0)
-    V.nonnegative(p, "payload")
-    return p
-
-
-def _orientation(orientation, n: int, table: ReachTable) -> np.ndarray:
-    rpy = V.per_lane(orientation, n, "orientation", 3, default=np.zeros(3))
-    if V.traced(rpy, table):
-        return rpy
-    lim = float(np.max(np.abs(np.asarray(table.angles)))) + 1e-6
-    finite = np.isfinite(rpy)
-    if np.any(np.abs(rpy[finite]) > lim):
-        from reach_jax.errors import InvalidParameterError
-
-        raise InvalidParameterError(
-            f"orientation: angles must lie within the reach table's ±{np.rad2deg(lim):.0f}° (got "
-            f"{np.rad2deg(np.max(np.abs(rpy[finite]))):.1f}°)"
-        )
-    return rpy

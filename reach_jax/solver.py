@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -280,25 +281,62 @@ def _second_order_ok(hess, dgs, act, rho=1e3):
     return (d[0] > 0) & (d[1] > 0) & (d[2] > 0)
 
 
-def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: SolverOptions, extra=None):
-    """One lane of the bounded KKT–LM solve. Inputs are lists of scalars.
+class PelvisProblem(NamedTuple):
+    """One lane of the reduced problem (eq. 2.7–2.9) for m hands, as lists of scalars (unrolled by hand).
 
-    Args:
+    Attributes:
         targets: m lists of 3 target coordinates (metres, world frame).
         l0: m shoulder-to-target distances (metres).
-        theta0, weights: 3 scalars each: initial posture Θ0 and W_S.
-        d12: m signed shoulder offsets; lb, theta01: scalars (metres).
-        lo, hi: 3 scalars each: pelvis bounds.
+        theta0, weights: 3 scalars each: the initial posture Θ0 and W_S of eq. 2.17.
+        d12: m signed shoulder offsets (metres, :meth:`~reach_jax.robot.HumanoidModel.d12_signed`).
+        lb, theta01: scalars (metres): the model's lb and θ01 (Fig. 2).
+        lo, hi: 3 scalars each: the pelvis bounds.
+    """
+
+    targets: list
+    l0: list
+    theta0: list
+    weights: list
+    d12: list
+    lb: Any
+    theta01: Any
+    lo: list
+    hi: list
+
+
+class LMResult(NamedTuple):
+    """What :func:`lm_pelvis` returns for one lane.
+
+    Attributes:
+        theta: (3,) Θ*; lam: (m,) the multipliers λ of eq. 2.9 (sign convention of 2.9.1).
+        active: (3,) int8 active bounds (−1 lower, +1 upper, 0 free).
+        status: int32 :class:`~reach_jax.status.Status` code.
+        iterations: the first iteration at which the convergence test held (else max_iter), or −1 unless
+            ``SolverOptions(track_iterations=True)``.
+        kkt: the scaled KKT error (dimensionless). objective: f(Θ*), the objective of eq. 2.7.1/2.17.
+    """
+
+    theta: jax.Array
+    lam: jax.Array
+    active: jax.Array
+    status: jax.Array
+    iterations: jax.Array
+    kkt: jax.Array
+    objective: jax.Array
+
+
+def lm_pelvis(problem: PelvisProblem, options: SolverOptions, extra=None) -> LMResult:
+    """One lane of the bounded KKT–LM solve (eq. 2.10–2.12) of ``problem``.
+
+    Args:
+        problem: the lane's data (:class:`PelvisProblem`).
+        options: the solver settings.
         extra: None, or a function of Θ (list of 3 scalars) returning the
             value, gradient (list 3) and Hessian (3×3 lists) of an objective
             term added to f (the energy term, already weighted). The
             displacement term is weighted by ``options.objective_weights()[0]``.
-
-    Returns:
-        dict with ``theta`` (3,), ``lam`` (m,), ``active`` (3,) int8 (−1 lower,
-        +1 upper), ``status`` int32, ``iterations`` (first iteration at which
-        the convergence test held, else max_iter), ``kkt`` (scaled residual norm).
     """
+    targets, l0, theta0, weights, d12, lb, theta01, lo, hi = problem
     w_disp, w_energy = options.objective_weights()
     if (extra is None) != (w_energy == 0.0):
         raise ValueError(f"objective {options.objective!r} needs extra={'a function' if w_energy else 'None'}")
@@ -377,7 +415,7 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
         status = status.astype(jnp.int32)
         if not options.track_iterations:
             it = jnp.full_like(it, -1)
-        return dict(
+        return LMResult(
             theta=jnp.stack(th, axis=-1),
             lam=jnp.stack(lam, axis=-1),
             active=jnp.stack(act, axis=-1),
@@ -400,15 +438,15 @@ def lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, options: S
         if name == "grid":
             return _grid_start(prob, clipped, options.grid)
         pre = dataclasses.replace(options, objective="displacement", starts=1, start="theta0")
-        th = lm_pelvis(targets, l0, theta0, weights, d12, lb, theta01, lo, hi, pre)["theta"]
+        th = lm_pelvis(problem, pre).theta
         return [th[..., i] for i in range(3)]
 
     out = run(start_point(options.first_start()))
     if options.starts > 1:
         alt = run(start_point(options.fallback_start()))
-        f = (out["objective"], alt["objective"]) if options.objective == "displacement" else (None, None)
-        take = combine_starts(out["status"], out["kkt"], alt["status"], alt["kkt"], *f)
-        out = {k: jnp.where(take if v.ndim == take.ndim else take[..., None], alt[k], v) for k, v in out.items()}
+        f = (out.objective, alt.objective) if options.objective == "displacement" else (None, None)
+        take = combine_starts(out.status, out.kkt, alt.status, alt.kkt, *f)
+        out = LMResult(*(jnp.where(take if v.ndim == take.ndim else take[..., None], a, v) for v, a in zip(out, alt)))
     return out
 
 

@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 from jax import lax
 
-from reach_jax.bench.floor import OpCount, count_ops, device_ceilings, floor, fmt_floor, xla_cost
-from reach_jax.selection import MM_RTOL, _select_batch, solve_pelvis_one
+from reach_jax.batch import select_batch
+from reach_jax.bench.floor import device_ceilings, floor, fmt_floor
+from reach_jax.bench.opcount import OpCount, count_ops, xla_cost
+from reach_jax.selection import MM_RTOL, solve_pelvis_one
 from reach_jax.solver import SolverOptions
 
 _N = 10  # elements of the small test arrays
@@ -300,7 +302,7 @@ def test_full_posture_is_counted(robot):
     args = (jnp.tile(_lane()[0], (n, 1)), jnp.full(n, 0.04, _F32), jnp.zeros((n, 3), _F32),
             jnp.zeros((n, 3), _F32), jnp.ones((n, 3), _F32), jnp.zeros(n, _F32), r, tab)  # fmt: skip
     static = dict(hand="right", options=SolverOptions(), ik_options=ArmIKOptions(method="dls"), mm_rtol=MM_RTOL)
-    c = count_ops(_select_batch, *args, **static)
+    c = count_ops(select_batch, *args, **static)
     assert c.unknown == {} and not c.while_trip_unknown
     assert c.per_lane(n)["flops"] > 10 * _solve_count(robot, 12, starts=2).flops  # the arm IK dominates
     assert c.transcendentals > 0  # the arm's sin/cos

@@ -132,7 +132,7 @@ def test_nearest_distance_matches_a_multistart_optimiser(robot):
     """The retries' floor (the nearest shoulder-to-target distance the pelvis reaches: two 17 × 17 pitch × yaw
     grids with the height in closed form) against L-BFGS-B from 27 starts on eq. 2.6 written out here: never below
     the true least distance (it is a distance some Θ within bounds reaches), and at most 5 mm above it."""
-    from reach_jax.selection import _nearest_distance
+    from reach_jax.selection import nearest_distance
 
     rng = np.random.default_rng(5)
     lo, hi = np.asarray(robot.theta_min), np.asarray(robot.theta_max)
@@ -144,7 +144,7 @@ def test_nearest_distance_matches_a_multistart_optimiser(robot):
             return np.sum((T - _shoulder(th, robot)) ** 2)
 
         best = min(minimize(dist2, s, method="L-BFGS-B", bounds=list(zip(lo, hi))).fun for s in starts)
-        d = float(_nearest_distance(jnp.asarray(T), robot, "right"))
+        d = float(nearest_distance(jnp.asarray(T), robot, "right"))
         gaps.append(d - np.sqrt(best))
     gaps = np.asarray(gaps)
     assert gaps.min() > -1e-6, gaps.min()

@@ -18,12 +18,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax.batch import solve_pelvis
 from reach_jax.bench.targets import reachable_targets
 from reach_jax.bench.timing import environment, fmt_row, row_from_times, time_compiled, time_eager
 from reach_jax.energy import EnergyOptions
 from reach_jax.posture import energies_of_postures
 from reach_jax.robot import drc_hubo
-from reach_jax.selection import solve_pelvis, solve_pelvis_one
+from reach_jax.selection import solve_pelvis_one
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
 

@@ -26,18 +26,12 @@ from dataclasses import replace
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax.batch import host_fallback, host_fallback_for, select_batch, solve_pelvis, solve_pelvis_batch
 from reach_jax.bench import peers as P
 from reach_jax.bench.targets import reachable_targets
 from reach_jax.bench.timing import Row, environment, fmt_row, row_from_times, time_compiled, time_eager, time_host
 from reach_jax.robot import drc_hubo
-from reach_jax.selection import (
-    MM_RTOL,
-    _host_fallback_for,
-    _select_batch,
-    _solve_pelvis_batch,
-    host_fallback,
-    solve_pelvis,
-)
+from reach_jax.selection import MM_RTOL
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
 
@@ -101,8 +95,8 @@ def bench_posture(
     ref = None  # reach_jax's answer on the first `big` targets
     for n in batches:
         args = _args(T_all, l0_all, n, dt)
-        first = replace(opts, starts=1) if _host_fallback_for(opts) else opts  # the program solve_pelvis runs first
-        c, _, _ = time_compiled(_solve_pelvis_batch, (*args, jnp.zeros(n, dt), r), 0, hand="right", options=first)
+        first = replace(opts, starts=1) if host_fallback_for(opts) else opts  # the program solve_pelvis runs first
+        c, _, _ = time_compiled(solve_pelvis_batch, (*args, jnp.zeros(n, dt), r), 0, hand="right", options=first)
         ts, out, _ = time_eager(lambda a=args: solve_pelvis(*a, robot=r, options=opts), repeat)
         ok = float(np.mean(Status.is_ok(out.status)))
         add(row_from_times("solve_pelvis", n, c, ts, note=f"ok {ok:.1%}"))
@@ -116,11 +110,11 @@ def bench_posture(
 
     n = max(batches)
     fast_args = (*_args(T_all, l0_all, n, dt), jnp.zeros(n, dt), r)
-    c, ts, out = time_compiled(_solve_pelvis_batch, fast_args, repeat, hand="right", options=FAST)
+    c, ts, out = time_compiled(solve_pelvis_batch, fast_args, repeat, hand="right", options=FAST)
     ok = float(np.mean(Status.is_ok(out.status)))
     fast_row = add(row_from_times("solve_pelvis 1 start/8 it", n, c, ts, note=f"ok {ok:.1%}"))
     # The default options' jitted core alone: both starts in every lane, no eager checks or host transfers.
-    c, ts, out = time_compiled(_solve_pelvis_batch, fast_args, repeat, hand="right", options=opts)
+    c, ts, out = time_compiled(solve_pelvis_batch, fast_args, repeat, hand="right", options=opts)
     ok = float(np.mean(Status.is_ok(out.status)))
     add(row_from_times("jitted core, 2 starts in-lane", n, c, ts, note=f"ok {ok:.1%}, no eager boundary"))
 
@@ -192,7 +186,7 @@ def bench_posture(
         log(f"  ratio {k}: {v:,.3g}x")
     fl = None
     if floor:
-        fn = lambda *a: _solve_pelvis_batch(*a, hand="right", options=FAST)  # noqa: E731
+        fn = lambda *a: solve_pelvis_batch(*a, hand="right", options=FAST)  # noqa: E731
         fl = _floor_of(f"solve_pelvis 1 start/{FAST.max_iter} it", fn, fast_args, fast_row.median_s, n, dt,
                        quick_floor, log)  # fmt: skip
     return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(x) for x in rows], "ratios": ratios,
@@ -259,9 +253,10 @@ def _floor_of(name: str, fn, args, measured_s: float, n: int, dt, quick: bool, l
     Never costs the figures already taken: an error becomes ``{"error": ...}``, which ``suite.check`` reports.
     """
     from reach_jax.bench import floor as F
+    from reach_jax.bench.opcount import count_ops
 
     try:
-        count = F.count_ops(fn, *args)
+        count = count_ops(fn, *args)
         ceil = F.device_ceilings(str(jnp.dtype(dt)), quick=quick)
         res = {"count": dataclasses.asdict(count), "ceilings": ceil, **F.floor(count, ceil, measured_s, n)}
         log(F.fmt_floor(f"{name} @{n:,}", res))
@@ -283,8 +278,8 @@ def _refine_rows(batches, robot, r, tab, T_all, dt, repeat, log) -> list[Row]:
     """The joint refinement beside the two stages (goal 9): valid share and median displacement Σθ² of the
     valid lanes, for ``refine="failed"`` and ``"all"`` (band), as ``select_postures`` runs them here."""
     from reach_jax.arm import ArmIKOptions, resolve_method
+    from reach_jax.batch import select_postures
     from reach_jax.refine import RefineOptions
-    from reach_jax.selection import select_postures
 
     rows = []
     for mode in ("failed", "all"):
@@ -301,7 +296,7 @@ def _refine_rows(batches, robot, r, tab, T_all, dt, repeat, log) -> list[Row]:
                               refine=mode, refine_options=RefineOptions())  # fmt: skip
                 fargs = (jnp.asarray(T), jnp.full((n,), 0.04, dt), jnp.zeros((n, 3), dt), jnp.zeros((n, 3), dt),
                          jnp.ones((n, 3), dt), jnp.zeros(n, dt), r, tab)  # fmt: skip
-                compile_s, ts, out = time_compiled(_select_batch, fargs, repeat, **static)
+                compile_s, ts, out = time_compiled(select_batch, fargs, repeat, **static)
                 label = f"select_postures (full, refine={mode})"
             st = np.asarray(out.status)
             ok = np.asarray(Status.is_ok(st))
@@ -322,7 +317,7 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
     Σ θ_i² of its valid lanes (unit weights, Θ0 = 0).
     """
     from reach_jax.arm import ArmIKOptions, resolve_method
-    from reach_jax.selection import select_postures
+    from reach_jax.batch import select_postures
     from reach_jax.table import reach_table
 
     dt = jnp.dtype(dtype)
@@ -337,7 +332,7 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
         for n in batches:
             fargs = (jnp.asarray(T_all[:n], dt), jnp.full((n,), 0.04, dt), jnp.zeros((n, 3), dt),
                      jnp.zeros((n, 3), dt), jnp.ones((n, 3), dt), jnp.zeros(n, dt), r, tab)  # fmt: skip
-            c, ts, out = time_compiled(_select_batch, fargs, repeat, **static)
+            c, ts, out = time_compiled(select_batch, fargs, repeat, **static)
             ok = np.asarray(Status.is_ok(out.status))
             err = np.asarray(out.hand_error)[ok]
             disp = np.sum(np.asarray(out.theta)[ok] ** 2, axis=-1)
@@ -361,6 +356,6 @@ def bench_full(batches=(1, 1_000), dtype: str = "float32", repeat: int = 5, tabl
     fl = None
     if floor:
         fargs, row, n, static = last
-        fn = lambda *a: _select_batch(*a, **static)  # noqa: E731
+        fn = lambda *a: select_batch(*a, **static)  # noqa: E731
         fl = _floor_of("select_postures", fn, fargs, row.median_s, n, dt, quick_floor, log)
     return {"env": environment(), "dtype": dtype, "rows": [dataclasses.asdict(x) for x in rows], "floor": fl}
