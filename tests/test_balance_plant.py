@@ -4,7 +4,8 @@ Derivations: docs/derivations.md#balancing-controller.
 
 Everything here runs in float64 (x64 is enabled in conftest.py) and uses only the
 linear models: no MuJoCo/MJX. Oracles are SciPy, python-control, a hand-written
-ODE of the corrected eq. 3.1 and the values printed in docs/derivations.md#identified-fit.
+ODE of the corrected eq. 3.1, float64 central differences of the nonlinear pendulum, the
+separation principle and the values printed in docs/derivations.md#identified-fit.
 
 Which plant a test uses is said in each test: "identified fit" is
 ``from_identified()`` with the paper's (a, ω_n, ξ) = (38.33, 5.342, 0.07649);
@@ -73,13 +74,31 @@ def _np_ss(ss: StateSpace):
     return tuple(np.asarray(v, dtype=float) for v in (ss.A, ss.B, ss.C, ss.D))
 
 
-def _closed_forms(K, b, m, l, g):
-    """Corrected eq. 3.2 with u = COM position (m), u_θ = u / l, written out by hand."""
-    A = np.array([[0.0, 1.0], [g / l - K / (m * l**2), -b / (m * l**2)]])
-    B = np.array([0.0, K / (m * l**2) / l])
-    C = np.array([K / (m * g), b / (m * g)])
-    D = -K / (m * g) / l
-    return A, B, C, D
+def _nonlinear_pendulum(K, b, m, l, g):
+    """(θ̈, ZMP) of the nonlinear model, written from the physics, not from eq. 3.2.
+
+    m l² θ̈ = −K(θ − u/l) − b θ̇ + m g l sin θ (eq. 3.1 before the small-angle step), and the ZMP of a
+    point mass at (x_c, z_c) = (l sin θ, l cos θ) above a pivot on the floor: x_c − z_c ẍ_c / (g + z̈_c).
+    """
+
+    def f(x, u):
+        th, thd = x
+        thdd = (-K * (th - u / l) - b * thd + m * g * l * np.sin(th)) / (m * l**2)
+        xdd = l * (np.cos(th) * thdd - np.sin(th) * thd**2)
+        zdd = -l * (np.sin(th) * thdd + np.cos(th) * thd**2)
+        return thdd, l * np.sin(th) - l * np.cos(th) * xdd / (g + zdd)
+
+    return f
+
+
+def _linearise(f, h=1e-6):
+    """(A, B, C, D) at x = 0, u = 0 by float64 central differences of f(x, u) = (θ̈, ZMP)."""
+    cols = []
+    for e in np.eye(3):
+        hi, lo = f(h * e[:2], h * e[2]), f(-h * e[:2], -h * e[2])
+        cols.append([(a - b) / (2 * h) for a, b in zip(hi, lo, strict=True)])
+    (a0, c0), (a1, c1), (b2, d2) = cols  # d/dθ, d/dθ̇, d/du of (θ̈, ZMP)
+    return np.array([[0.0, 1.0], [a0, a1]]), np.array([0.0, b2]), np.array([c0, c1]), d2
 
 
 def _ode_rhs(K, b, m, l, g, u):
@@ -115,14 +134,16 @@ def _plane(plant_d, i):
 
 
 @pytest.mark.parametrize("vals", FULL_MODELS)
-def test_state_space_matches_corrected_closed_forms_full_model(vals):
+def test_state_space_is_the_linearised_nonlinear_pendulum_full_model(vals):
+    """Full model: (A, B, C, D) of eq. 3.2 (corrected) equal the Jacobians at rest of the nonlinear pendulum
+    and of the point-mass ZMP, taken by float64 central differences (_nonlinear_pendulum)."""
     ss = state_space(pendulum(**vals))
     A, B, C, D = _np_ss(ss)
-    A0, B0, C0, D0 = _closed_forms(**vals)
-    np.testing.assert_allclose(A, A0, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(B, B0, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(C, C0, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(D, D0, rtol=1e-13)
+    A0, B0, C0, D0 = _linearise(_nonlinear_pendulum(**vals))
+    np.testing.assert_allclose(A, A0, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(B, B0, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(C, C0, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(D, D0, rtol=1e-9)
     assert ss.dt is None
     assert A.shape == (2, 2) and B.shape == (2,) and C.shape == (2,) and np.shape(D) == ()
     assert ss.A.dtype == jnp.float64
@@ -638,25 +659,90 @@ def test_closed_loop_saturates_at_u_max():
     assert np.all(np.abs(z[-1]) < 0.1 * N_SIM * DT * np.abs(dist))
 
 
-def test_plane_step_one_tick_by_hand():
-    """One tick against the four steps in controller.py's docstring, unsaturated and saturated."""
-    _, pd = _two_planes()
-    p0 = _plane(pd, 0)
-    A, B, C, D = _np_ss(p0)
+def _scipy_plant(p, dt=DT):
+    """ZOH plant of ``p`` by scipy.signal.cont2discrete (not reach_jax's discretize), as a StateSpace."""
+    A, B, C, D = _np_ss(state_space(p))
+    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((A, B[:, None], C[None], [[D]]), dt, method="zoh")
+    f64 = lambda v: jnp.asarray(v, dtype=jnp.float64)  # noqa: E731
+    return StateSpace(f64(Ad), f64(Bd.ravel()), f64(Cd.ravel()), f64(np.asarray(Dd).item()), dt=dt)
+
+
+def _z_poles(wn, zeta, dt=DT):
+    """Roots of s² + 2ζω_n s + ω_n² (NumPy) mapped to the z-plane by e^{s dt}."""
+    return np.exp(np.roots([1.0, 2 * zeta * wn, wn**2]) * dt)
+
+
+_tick = jax.jit(plane_step)
+
+
+@pytest.mark.parametrize("plant", ["identified", "full0"])
+def test_plane_step_closed_loop_eigenvalues_follow_the_separation_principle(plant):
+    """One tick in closed loop with the plant (kp = ki = 0, unsaturated) is a linear map of
+    ξ = (x, x̂, z, u_{k−1}). By the separation principle its eigenvalues are those of A − B K (the damping
+    state feedback), those of A − L C (the observer), 1 (the ZMP integral, unused with ki = 0) and 0 (u_{k−1},
+    which cancels out of the innovation). The map is read off plane_step; the plant is SciPy's ZOH, K and L
+    are python-control's acker gains for the target poles."""
+    p = from_identified() if plant == "identified" else pendulum(**FULL_MODELS[0])
+    pd = _scipy_plant(p)
+    A, B, C, D = _np_ss(pd)
+    poles_k, poles_l = _z_poles(8.0, 0.7), _z_poles(30.0, 0.9)
+    K = np.real(np.asarray(control.acker(A, B[:, None], poles_k))).ravel()
+    L = np.real(np.asarray(control.acker(A.T, C[:, None], poles_l))).ravel()
+
+    def tick(xi):
+        x, xhat, z, u_prev = xi[:2], xi[2:4], xi[4], xi[5]
+        y = C @ x + D * u_prev
+        u, xhat2, z2 = (np.asarray(v) for v in _tick(pd, K, L, 0.0, 0.0, 1e6, xhat, z, u_prev, y))
+        return np.concatenate([A @ x + B * u, xhat2, [z2, u]])
+
+    M = np.column_stack([tick(e) for e in np.eye(6)])
+    a, b = np.random.default_rng(5).normal(size=(2, 6))
+    np.testing.assert_allclose(tick(a - 2 * b), M @ (a - 2 * b), rtol=1e-12, atol=1e-14)  # it is linear
+    want = np.concatenate([poles_k, poles_l, [1.0, 0.0]])
+    np.testing.assert_allclose(np.real(np.poly(M)), np.real(np.poly(want)), rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(_sorted_c(np.linalg.eigvals(M)), _sorted_c(want), atol=1e-8)
+
+
+def test_plane_step_pi_compensator_matches_scipy_dlsim():
+    """Identified fit. With K = L = 0 and no saturation the command is the discrete PI of the ZMP,
+    U = −(kp + ki dt / (z − 1)) Y (the integral holds y up to the previous tick), and the estimate runs the
+    plant model open loop on that command: both against scipy.signal.dlsim over 40 ticks."""
+    pd = _scipy_plant(from_identified())
+    A, B, _, _ = _np_ss(pd)
+    kp, ki = 0.2, 2.0
+    ys = np.random.default_rng(4).normal(scale=0.01, size=40)
+    xhat0 = np.array([0.002, -0.01])
+    xhat, z, u = xhat0, 0.0, 0.0
+    us, xhats = [], []
+    for y in ys:
+        xhats.append(np.asarray(xhat))
+        u, xhat, z = _tick(pd, np.zeros(2), np.zeros(2), kp, ki, 1e6, xhat, z, u, y)
+        us.append(float(u))
+    _, u_pi = scipy.signal.dlsim(([-kp, kp - ki * DT], [1.0, -1.0], DT), ys)
+    np.testing.assert_allclose(us, u_pi.ravel(), rtol=1e-12, atol=1e-15)
+    _, _, x_open = scipy.signal.dlsim((A, B[:, None], np.eye(2), np.zeros((2, 1)), DT), np.array(us), x0=xhat0)
+    np.testing.assert_allclose(np.array(xhats), x_open, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("d", [0.0, 5.0, -5.0])  # ZMP offset: none (unsaturated), or one that saturates u
+def test_plane_step_observer_error_and_anti_windup(d):
+    """Identified fit, prediction observer: for a true state x and a measurement y = C x + D u_{k−1} + d, the
+    estimation error after the tick is e' = (A − L C) e − L d, whatever the gains, also when the command
+    saturates (the estimate is driven by the command actually applied, x' = A x + B u). A saturated tick
+    gives |u| = u_max against the ZMP and leaves the integral where it was (conditional integration)."""
+    pd = _scipy_plant(from_identified())
+    A, B, C, D = _np_ss(pd)
     K, L = np.array([0.9, 0.3]), np.array([0.04, 0.8])
     kp, ki, u_max = 0.2, 2.0, 0.05
-    xhat, z, u_prev = np.array([0.002, -0.01]), 0.003, 0.004
-    for y in (0.001, 5.0, -5.0):
-        u, xh2, z2 = plane_step(p0, jnp.asarray(K), jnp.asarray(L), kp, ki, u_max, jnp.asarray(xhat), z, u_prev, y)
-        u_raw = -kp * y - ki * z - K @ xhat
-        u_exp = np.clip(u_raw, -u_max, u_max)
-        z_exp = z if abs(u_raw) > u_max else z + DT * y
-        xh_exp = A @ xhat + B * u_exp + L * (y - C @ xhat - D * u_prev)
-        np.testing.assert_allclose(float(u), u_exp, rtol=1e-14)
-        np.testing.assert_allclose(float(z2), z_exp, rtol=1e-14)
-        np.testing.assert_allclose(np.asarray(xh2), xh_exp, rtol=1e-13, atol=1e-16)
-        if abs(y) > 1:
-            assert abs(float(u)) == u_max and float(z2) == z
+    x, xhat, z, u_prev = np.array([0.004, 0.02]), np.array([0.002, -0.01]), 0.003, 0.004
+    y = C @ x + D * u_prev + d
+    u, xhat2, z2 = (np.asarray(v) for v in _tick(pd, K, L, kp, ki, u_max, xhat, z, u_prev, y))
+    e2 = A @ x + B * u - xhat2
+    np.testing.assert_allclose(e2, (A - np.outer(L, C)) @ (x - xhat) - L * d, rtol=1e-12, atol=1e-15)
+    if d == 0.0:
+        assert abs(u) < u_max and z2 != z
+    else:
+        assert u == -np.sign(d) * u_max and z2 == z
 
 
 def test_open_loop_gains_give_zero_command():
@@ -679,7 +765,9 @@ def test_open_loop_gains_give_zero_command():
     np.testing.assert_array_equal(u, 0.0)
 
 
-def test_controller_step_equals_plane_step_per_plane_and_vmap():
+def test_batching_controller_step_equals_plane_step_per_plane_and_vmap():
+    """Batching test, not an equation check: controller_step's two planes equal plane_step called per plane
+    and vmapped. The tick's equations are checked by the plane_step tests above."""
     _, pd = _two_planes()
     gains = design_gains(pd, _design(kp=0.3, ki=1.5, u_max=0.03))
     rng = np.random.default_rng(2)

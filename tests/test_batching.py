@@ -1,5 +1,6 @@
 """The batched, jitted boundary: vmap equals a loop, shapes and broadcasting, poisoned lanes,
 no recompilation, and eager validation errors (STYLE.md "Tests in layers", "Failure").
+Compilations are counted with the public jax.monitoring events (tests/_compiles.py).
 
 Reachable targets are built as T = P(Θ*) + l0·u with Θ* inside the pelvis bounds, so a
 solution exists. The poisoned ``select_postures`` batch has _N_SELECT lanes, the shape
@@ -10,11 +11,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _compiles import batch_programs, compile_events  # tests/ is on sys.path (pytest's rootdir-relative import)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import reach_jax as rj
-from reach_jax.selection import _select_batch, _solve_pelvis_batch
 
 _N = 12  # the small batch every shape/broadcast test uses (one compilation)
 _N_POISON = 2000
@@ -189,7 +190,6 @@ def test_poisoned_select_batch(robot, small_table):
     T, mm, rpy, theta0 = _select_inputs(robot, seed=8)
     kw = dict(robot=robot, hand="right", table=small_table)
     clean = rj.select_postures(T, mm, orientation=rpy, theta0=theta0, **kw)
-    size = _select_batch._cache_size()
     T2, mm2, rpy2, th02 = T.copy(), mm.copy(), rpy.copy(), theta0.copy()
     T2[1, 0] = np.nan
     mm2[4] = np.nan
@@ -197,8 +197,9 @@ def test_poisoned_select_batch(robot, small_table):
     th02[9, 2] = np.inf
     mm2[11] = 10.0  # above the table's maximum
     T2[13] = [5.0, -5.0, 1.0]  # unreachable
-    bad = rj.select_postures(T2, mm2, orientation=rpy2, theta0=th02, **kw)
-    assert _select_batch._cache_size() == size  # same shapes: no recompilation
+    with compile_events() as events:
+        bad = rj.select_postures(T2, mm2, orientation=rpy2, theta0=th02, **kw)
+    assert batch_programs(events) == []  # same shapes: no recompilation
     status = np.asarray(bad.status)
     nonfinite = [1, 4, 6, 9]
     np.testing.assert_array_equal(status[nonfinite], rj.Status.NONFINITE_INPUT)
@@ -221,16 +222,17 @@ def test_poisoned_select_batch(robot, small_table):
 def test_no_recompilation_for_same_shapes(robot):
     T, l0, theta0, w = _reachable(robot, _N, seed=9)
     rj.solve_pelvis(T, l0, theta0=theta0, weights=w, robot=robot)
-    size = _solve_pelvis_batch._cache_size()
     T2, l02, theta02, w2 = _reachable(robot, _N, seed=10)
-    with jax.log_compiles(True):
+    with compile_events() as events:
         rj.solve_pelvis(T2, l02, theta0=theta02, weights=w2, robot=robot)
         rj.solve_pelvis(T2, 0.5, robot=robot)  # broadcast arguments arrive with the same shapes
         rj.solve_pelvis(T2, 0.5, robot=rj.drc_hubo())  # an equal robot is data, not a static key
-    assert _solve_pelvis_batch._cache_size() == size
+    assert batch_programs(events) == []
     # The counter does see a new static option: one program (the displacement solve runs both starts in-lane).
-    rj.solve_pelvis(T2, 0.5, robot=robot, options=rj.SolverOptions(max_iter=13))
-    assert _solve_pelvis_batch._cache_size() == size + 1
+    with compile_events() as events:
+        rj.solve_pelvis(T2, 0.5, robot=robot, options=rj.SolverOptions(max_iter=13))
+    programs = batch_programs(events)
+    assert len(programs) == 1 and "solve_pelvis_batch" in programs[0], programs
 
 
 # ----------------------------------------------------------------------------- eager validation
@@ -263,11 +265,10 @@ _T3 = np.array([[0.3, -0.4, 0.7], [0.4, -0.3, 0.8], [0.2, -0.5, 0.9]])
 )
 def test_solve_pelvis_rejects_bad_input(robot, kwargs, error, name):
     args = dict(targets=_T3, l0=0.5, robot=robot) | kwargs
-    size = _solve_pelvis_batch._cache_size()
-    with pytest.raises(error, match=name) as info:
+    with compile_events() as events, pytest.raises(error, match=name) as info:
         rj.solve_pelvis(**args)
     assert isinstance(info.value, rj.ReachJaxError) and isinstance(info.value, ValueError)
-    assert _solve_pelvis_batch._cache_size() == size  # raised before tracing
+    assert batch_programs(events) == []  # raised before tracing
 
 
 @pytest.mark.parametrize(
@@ -284,10 +285,9 @@ def test_solve_pelvis_rejects_bad_input(robot, kwargs, error, name):
 )
 def test_select_postures_rejects_bad_input(robot, small_table, kwargs, error, name):
     args = dict(targets=_T3, mm_des=0.04, robot=robot, table=small_table) | kwargs
-    size = _select_batch._cache_size()
-    with pytest.raises(error, match=name):
+    with compile_events() as events, pytest.raises(error, match=name):
         rj.select_postures(**args)
-    assert _select_batch._cache_size() == size
+    assert batch_programs(events) == []
 
 
 # ----------------------------------------------------------------------------- property

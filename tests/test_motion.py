@@ -3,7 +3,7 @@
 Every property is checked against something computed here: the end postures of the query, the
 joint limits and speed limits of the robot and of MotionOptions, finite differences of the sampled
 positions, the palm position rebuilt from Θ (shoulder of eq. 2.6, torso rotation R_y(θ2) R_z(θ3))
-and the arm FK, and √det(JJᵀ) from a Jacobian differentiated here (eq. 2.1).
+and the arm FK, and √det(JJᵀ) (eq. 2.1) from C MuJoCo's Jacobian of the arm chain.
 
 ``select_postures`` compiles slowly on CPU: this file makes one query of _N lanes and reuses it.
 """
@@ -13,6 +13,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -87,15 +88,33 @@ def _palm(theta, q, robot, hand="right"):
     return P + R @ np.asarray(p_local)
 
 
-def _manipulability(q, arm):
-    """√det(JJᵀ) with J = [∂p/∂q; ω], ω_i = vee(∂R/∂q_i Rᵀ), by jax.jacfwd of the FK (eq. 2.1)."""
-    q = jnp.asarray(q)
-    J_lin = np.asarray(jax.jacfwd(lambda x: rj.arm_fk(x, arm)[0])(q))
-    dR = np.asarray(jax.jacfwd(lambda x: rj.arm_fk(x, arm)[1])(q))
-    R = np.asarray(rj.arm_fk(q, arm)[1])
-    W = np.einsum("abi,cb->iac", dR, R)
-    J = np.vstack([J_lin, np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]])])
-    return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+def _mujoco_arm(arm) -> mujoco.MjModel:
+    """The arm chain as a C MuJoCo model: body i at offsets[i] in its parent's frame with a hinge about axes[i],
+    the palm a site at offsets[7] in the last body."""
+    vec = lambda v: " ".join(repr(float(x)) for x in v)  # noqa: E731
+    axes, offsets = np.asarray(arm.axes), np.asarray(arm.offsets)
+    bodies = "".join(
+        f'<body pos="{vec(offsets[i])}"><joint type="hinge" axis="{vec(axes[i])}"/>'
+        '<geom type="sphere" size="0.01" mass="1"/>'
+        for i in range(7)
+    )
+    xml = f'<mujoco><worldbody>{bodies}<site name="palm" pos="{vec(offsets[7])}"/>{"</body>" * 7}</worldbody></mujoco>'
+    return mujoco.MjModel.from_xml_string(xml)
+
+
+def _manipulability_mujoco(model, qs):
+    """√det(J Jᵀ) (eq. 2.1) at each row of ``qs`` (K, 7), J = [jacp; jacr] of the palm site by mj_jacSite."""
+    data = mujoco.MjData(model)
+    jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    out = []
+    for q in qs:
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_jacSite(model, data, jacp, jacr, 0)
+        J = np.vstack([jacp, jacr])
+        out.append(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+    return np.array(out)
 
 
 def _ok(sol):
@@ -215,21 +234,16 @@ def test_long_request_is_not_stretched(robot):
 # ----------------------------------------------------------------------------- manipulability and hand
 
 
-def test_manipulability_along_the_motion(robot, query, default_motion):
+def test_manipulability_along_the_motion_matches_c_mujoco(robot, query, default_motion):
+    """Fig. 6: the manipulability at every sample of every valid motion against √det(J Jᵀ) of C MuJoCo's palm
+    Jacobian (mj_jacSite) of the same arm chain; at the end it is the manipulability the query reported."""
     _, _, sol = query
-    arm = robot.arm_for("right")
-    mm_fn = jax.jit(jax.vmap(lambda q: rj.manipulability(q, arm)))
+    model = _mujoco_arm(robot.arm_for("right"))
     q = np.asarray(default_motion.q_arm)
     for i in _ok(sol):
-        np.testing.assert_allclose(
-            np.asarray(default_motion.mm[i]), np.asarray(mm_fn(jnp.asarray(q[i]))), rtol=1e-12, atol=1e-14
-        )
-        # at the end it is the manipulability the query reported for its posture
-        np.testing.assert_allclose(float(default_motion.mm[i, -1]), float(sol.mm[i]), rtol=1e-9, atol=1e-12)
-    # spot checks against an independent Jacobian
-    i = _ok(sol)[0]
-    for k in (0, 17, 50):
-        np.testing.assert_allclose(float(default_motion.mm[i, k]), _manipulability(q[i, k], arm), rtol=1e-9, atol=1e-12)
+        want = _manipulability_mujoco(model, q[i])
+        np.testing.assert_allclose(np.asarray(default_motion.mm[i]), want, rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(float(sol.mm[i]), want[-1], rtol=1e-8, atol=1e-12)
 
 
 def test_hand_reaches_the_target(robot, query, default_motion):

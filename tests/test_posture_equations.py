@@ -1,8 +1,9 @@
 """The posture problem: objective (2.7.1, 2.17), constraint (2.7.2) and KKT residual (2.9) against references.
 
-References: plain-Python sums for f, a SciPy composition of eq. 2.4 for the shoulder in g,
-and ``jax.grad`` / ``jax.hessian`` of the array forms for the closed-form derivatives used
-by the solver (``constraint_terms``). Sign convention under test: eq. 2.9.1,
+References: SciPy's weighted squared Euclidean distance for f and float64 central differences
+of it for ∇f, a SciPy composition of eq. 2.4 for the shoulder in g, and ``jax.grad`` /
+``jax.hessian`` of the array forms for the closed-form derivatives used by the solver
+(``constraint_terms``). Sign convention under test: eq. 2.9.1,
 h = (∇f − λ∇g, g) (posture.py).
 """
 
@@ -11,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.distance import sqeuclidean
 from scipy.spatial.transform import Rotation
 
 import reach_jax as rj
@@ -78,17 +80,28 @@ def _args(robot, hand):
 # ----------------------------------------------------------------------------- objective (2.7.1, 2.17)
 
 
+_FD_STEP = 1e-3  # central differences of f (m or rad): exact for a quadratic up to rounding
+_FD_TOL = 1e-9  # ∇f against them, relative to max(1, |∇f|)
+
+
+def _fd_gradient(f, x, h=_FD_STEP):
+    x = np.asarray(x, np.float64)
+    return np.array([(f(x + h * e) - f(x - h * e)) / (2.0 * h) for e in np.eye(x.size)])
+
+
 @_SETTINGS
 @given(theta=_theta, theta0=_theta, weights=_weights)
-def test_objective_closed_form(theta, theta0, weights):
-    want = sum(w * (a - b) ** 2 for w, a, b in zip(weights, theta, theta0, strict=True))
-    got = float(_objective(jnp.asarray(theta), jnp.asarray(theta0), jnp.asarray(weights)))
-    assert abs(got - want) <= _TOL * max(1.0, want)
-    unweighted = float(_objective(jnp.asarray(theta), jnp.asarray(theta0), jnp.ones(3)))  # eq. 2.7.1
-    assert abs(unweighted - float(np.sum((np.subtract(theta, theta0)) ** 2))) <= _TOL * max(1.0, unweighted)
-    assert float(_objective(jnp.asarray(theta0), jnp.asarray(theta0), jnp.asarray(weights))) == 0.0
-    _close(_grad_objective(jnp.asarray(theta), jnp.asarray(theta0), jnp.asarray(weights)),
-           2.0 * np.asarray(weights) * np.subtract(theta, theta0), _TOL)  # fmt: skip
+def test_objective_matches_scipy_weighted_distance(theta, theta0, weights):
+    """f = Σ W_S,i (θ_i − θ0_i)² (eq. 2.17; eq. 2.7.1 for W_S = 1) against SciPy's weighted squared Euclidean
+    distance, and ∇f (jax.grad) against float64 central differences of SciPy's value."""
+    th, th0, w = (jnp.asarray(x) for x in (theta, theta0, weights))
+    want = sqeuclidean(theta, theta0, w=weights)
+    assert abs(float(_objective(th, th0, w)) - want) <= _TOL * max(1.0, want)
+    unweighted = sqeuclidean(theta, theta0)  # eq. 2.7.1
+    assert abs(float(_objective(th, th0, jnp.ones(3))) - unweighted) <= _TOL * max(1.0, unweighted)
+    assert float(_objective(th0, th0, w)) == 0.0
+    fd = _fd_gradient(lambda x: sqeuclidean(x, theta0, w=weights), theta)
+    _close(_grad_objective(th, th0, w), fd, _FD_TOL)
 
 
 # ----------------------------------------------------------------------------- constraint (2.7.2)
@@ -163,7 +176,9 @@ def test_kkt_residual_vanishes_at_a_constructed_stationary_point(robot, theta, l
     np.testing.assert_allclose(h_flipped[:3], 2.0 * lam * grad_g, rtol=1e-9, atol=1e-11 * scale)
 
 
-def test_kkt_residual_vmap_equals_loop(robot):
+def test_batching_kkt_residual_vmap_equals_loop(robot):
+    """Batching test, not an equation check: vmapped lanes equal single calls. Eq. 2.9.1 itself is checked
+    by test_kkt_residual_equals_lagrangian_gradient and test_kkt_residual_vanishes_at_a_constructed_stationary_point."""
     rng = np.random.default_rng(0)
     n = 6
     Q = np.concatenate([rng.uniform(-1, 1, (n, 3)), rng.uniform(-3, 3, (n, 1))], axis=1)

@@ -158,8 +158,10 @@ def test_mm_above_table_max_is_mm_too_high(right, small_table):
     assert rj.Status.is_ok(sol.status[0])
 
 
-def test_repeated_lanes_are_identical(right):
-    """The batch repeats the lane layout; vmapped lanes are independent, so repeats agree bit for bit."""
+def test_batching_repeated_lanes_are_identical(right):
+    """Batching test, not an equation check: the batch repeats the lane layout, and a lane's answer does not
+    depend on its position in the batch, so repeats agree bit for bit. The answers themselves are checked
+    against the geometry above (_check_reached)."""
     T, mm, sol = right
     n = len(_LANES)
     for field in (sol.theta, sol.q_arm, sol.mm, sol.status, sol.l0):
