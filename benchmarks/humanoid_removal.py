@@ -35,9 +35,11 @@ def main(argv=None) -> dict:
     from reach_jax import humanoid
     from reach_jax.bench.timing import environment
     from reach_jax.humanoid import removal
+    from reach_jax.humanoid import sequence as hseq
+    from reach_jax.humanoid import sim as hsim
 
     robot = humanoid.PRESETS[args.robot]()
-    sim = removal.make_sim(robot, options=removal.RemovalOptions(segment=args.segment))
+    sim = hsim.make_sim(robot, options=hsim.RemovalOptions(segment=args.segment))
     k = int(np.ceil(np.sqrt(args.positions)))
     xs, ys = np.meshgrid(np.linspace(0.26, 0.34, k), np.linspace(-0.20, -0.10, k), indexing="ij")
     pos = np.stack([xs.ravel(), ys.ravel()], -1)[: args.positions]
@@ -50,10 +52,10 @@ def main(argv=None) -> dict:
     t_keys = time.perf_counter() - t0
 
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-    fn = removal._batched(sim)
+    fn = hseq.batched_rollout(sim)
 
     def run(c) -> dict:
-        inputs = (removal.mjx_model(sim), c, f32(keys.qpos), ff, f32(xy), f32(masses))
+        inputs = (hsim.mjx_model(sim), c, f32(keys.qpos), ff, f32(xy), f32(masses))
         t0 = time.perf_counter()
         compiled = fn.lower(*inputs).compile()
         t_compile = time.perf_counter() - t0

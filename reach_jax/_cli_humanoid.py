@@ -106,12 +106,14 @@ def remove_cmd(args) -> int:
     import dataclasses
 
     from reach_jax.humanoid import removal
+    from reach_jax.humanoid import sim as hsim
+    from reach_jax.plotting import plot_removal
 
     if not (np.isfinite(args.mass) and args.mass > 0 and np.isfinite(args.segment) and args.segment > 0):
         raise ReachJaxError(f"--mass ({args.mass:g} kg) and --segment ({args.segment:g} s) must be > 0")
     robot = _robot(args.robot)
-    opts = dataclasses.replace(removal.RemovalOptions(), segment=args.segment)
-    sim = removal.make_sim(robot, args.hand, opts)
+    opts = dataclasses.replace(hsim.RemovalOptions(), segment=args.segment)
+    sim = hsim.make_sim(robot, args.hand, opts)
     balance = removal.named_controller(sim, args.controller)
     res = removal.remove_obstacles(robot, [args.at], [args.mass], args.hand, opts, sim=sim, balance=balance)
     out = {
@@ -130,7 +132,7 @@ def remove_cmd(args) -> int:
         "key_status": res.keys.status[0].tolist(),
     }
     if args.plot is not None:
-        out["plot"] = str(removal.plot_trace(res, args.plot))
+        out["plot"] = str(plot_removal(res, args.plot))
     if args.frame is not None:
         t_lift = opts.settle + 3.0 * opts.segment
         out["frame"] = str(removal.save_frame(res, args.frame, t_lift))

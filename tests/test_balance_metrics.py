@@ -19,6 +19,8 @@ from reach_jax.balance import tune as T
 from reach_jax.balance.model import BalanceModelSpec
 from reach_jax.balance.rollout import Trajectory, canonical_scenarios
 from reach_jax.humanoid import removal
+from reach_jax.humanoid import sequence as hseq
+from reach_jax.humanoid import sim as hsim
 
 SPEC = BalanceModelSpec()
 T_TICKS = 500  # 2 s at 4 ms
@@ -133,17 +135,17 @@ def _removal_stub():
     rig = types.SimpleNamespace(origin=np.zeros(2), support=np.array([[0.1, 0.1], [-0.1, -0.1]]),
                                 qpos_home=np.array([0.0, 0.0, 0.8]), root_qadr=0,
                                 robot=types.SimpleNamespace(m_total=30.0))  # fmt: skip
-    return types.SimpleNamespace(options=removal.RemovalOptions(), rig=rig,
+    return types.SimpleNamespace(options=hsim.RemovalOptions(), rig=rig,
                                  scene=types.SimpleNamespace(box_half=np.array([0.05, 0.05, 0.05])))  # fmt: skip
 
 
-def _removal_trace(n=2, steps=50) -> removal.RemovalTrace:
+def _removal_trace(n=2, steps=50) -> hseq.RemovalTrace:
     """Lanes that removed the box: lifted 0.12 m, set down 0.35 m aside, feet still, pelvis at 0.8 m."""
     box = np.zeros((n, steps, 3))
     box[:, :, 1] = np.linspace(0.0, -0.35, steps)
     box[:, :, 2] = 0.05 + 0.12 * np.sin(np.linspace(0, np.pi, steps))
     box[:, :, 0] = 0.3
-    return removal.RemovalTrace(
+    return hseq.RemovalTrace(
         t=np.tile(np.arange(steps) * 0.002, (n, 1)), zmp=np.zeros((n, steps, 2)), fz=np.full((n, steps), 300.0),
         margin=np.full((n, steps), 0.05), u=np.zeros((n, steps, 2)), box=box, grip=np.zeros((n, steps)),
         foot_lift=np.zeros((n, steps)), slip=np.zeros((n, steps)), pelvis_z=np.full((n, steps), 0.8),

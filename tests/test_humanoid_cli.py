@@ -59,13 +59,14 @@ def test_remove_obstacle_json_is_strict_json(capsys, monkeypatch):
     from types import SimpleNamespace
 
     from reach_jax.humanoid import removal
+    from reach_jax.humanoid import sim as hsim
 
     nan = float("nan")
     res = SimpleNamespace(success=np.array([False]), fell=np.array([True]), diverged=np.array([True]),
                           box_final=np.array([[0.3, -0.1, nan]]), lifted=np.array([nan]),
                           peak_zmp_margin=np.array([nan]), max_foot_lift=np.array([nan]), max_slip=np.array([nan]),
                           keys=SimpleNamespace(status=np.array([[0, 0, 1, 1, 0, 0]])))  # fmt: skip
-    monkeypatch.setattr(removal, "make_sim", lambda *a, **k: None)
+    monkeypatch.setattr(hsim, "make_sim", lambda *a, **k: None)
     monkeypatch.setattr(removal, "named_controller", lambda *a, **k: None)
     monkeypatch.setattr(removal, "remove_obstacles", lambda *a, **k: res)
     rc = cli.main(["remove-obstacle", "--robot", "g1", "--at", "0.3", "-0.1", "--json"])

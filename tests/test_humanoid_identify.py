@@ -58,9 +58,9 @@ def test_fit_rejects_a_fall():
 @pytest.fixture(scope="module")
 def sim():
     from reach_jax import humanoid
-    from reach_jax.humanoid import removal
+    from reach_jax.humanoid import sim as hsim
 
-    return removal.make_sim(humanoid.g1())
+    return hsim.make_sim(humanoid.g1())
 
 
 def _standing(sim):

@@ -16,9 +16,9 @@ mujoco = pytest.importorskip("mujoco")
 @pytest.fixture(scope="module")
 def sim():
     from reach_jax import humanoid
-    from reach_jax.humanoid import removal
+    from reach_jax.humanoid import sim as hsim
 
-    return removal.make_sim(humanoid.g1())
+    return hsim.make_sim(humanoid.g1())
 
 
 def test_scene_keeps_only_floor_contacts_and_has_foot_sensors(sim):
@@ -55,10 +55,10 @@ def test_sensor_zmp_matches_the_com_when_standing_still(sim):
 
 def test_feedforward_holds_a_key_posture_without_sag(sim):
     """Servo set points q + τ/k_p (static equilibrium, :func:`static_torques`) hold the pose (C MuJoCo, 1 s)."""
-    from reach_jax.humanoid import removal
+    from reach_jax.humanoid import keys as hkeys
 
-    keys = removal.key_postures(sim, np.array([[0.30, -0.15, 2 * sim.scene.box_half[2]]]), np.array([3.0]))
-    ff = np.asarray(removal.key_feedforward(sim, keys.qpos, np.array([3.0])))
+    keys = hkeys.key_postures(sim, np.array([[0.30, -0.15, 2 * sim.scene.box_half[2]]]), np.array([3.0]))
+    ff = np.asarray(hkeys.key_feedforward(sim, keys.qpos, np.array([3.0])))
     m, d = sim.m, mujoco.MjData(sim.m)
     errs = []
     for use in (0.0, 1.0):
@@ -97,10 +97,10 @@ def test_ankle_offset_sign_and_zmp_feedthrough(sim):
 
 
 def test_key_targets_follow_the_sequence(sim):
-    from reach_jax.humanoid import removal
+    from reach_jax.humanoid import keys as hkeys
 
     grip = np.array([[0.3, -0.15, 0.4]])
-    k = removal.key_targets(sim, grip)[0]
+    k = hkeys.key_targets(sim, grip)[0]
     o = sim.options
     np.testing.assert_allclose(k[1], grip[0])
     assert k[0, 2] > grip[0, 2] and k[2, 2] == pytest.approx(grip[0, 2] + o.lift)

@@ -18,17 +18,19 @@ def test_window_loss_directional_derivative_matches_finite_differences():
     """d/dε L(θ + ε v) by forward mode equals the central difference, in float64, on a 12-step window."""
     from reach_jax import humanoid
     from reach_jax.balance.tune import design_to_params
+    from reach_jax.humanoid import keys as hkeys
     from reach_jax.humanoid import removal
+    from reach_jax.humanoid import sim as hsim
     from reach_jax.humanoid import tune as ht
 
-    sim = removal.make_sim(humanoid.g1(), options=removal.RemovalOptions(segment=0.05, settle=0.02))
+    sim = hsim.make_sim(humanoid.g1(), options=hsim.RemovalOptions(segment=0.05, settle=0.02))
     at = np.array([[0.30, -0.15]])
     masses = np.array([3.0])
     h = 2 * sim.scene.box_half[2]
-    keys = removal.key_postures(sim, np.concatenate([at, [[h]]], axis=1), masses)
-    ff = np.asarray(removal.key_feedforward(sim, keys.qpos, masses), np.float64)
+    keys = hkeys.key_postures(sim, np.concatenate([at, [[h]]], axis=1), masses)
+    ff = np.asarray(hkeys.key_feedforward(sim, keys.qpos, masses), np.float64)
     xy = sim.rig.to_world(np.concatenate([at, [[0.0]]], 1))[:, :2]
-    mx = removal.cast_model(removal.mjx_model(sim), jnp.float64)
+    mx = hsim.cast_model(hsim.mjx_model(sim), jnp.float64)
     init = removal.design(sim, kp=0.01)  # log-parameters: k_p > 0
     theta = jnp.asarray(design_to_params(init), jnp.float64)
     u_max = jnp.asarray(init.u_max, jnp.float64) * 0 + 0.2  # a wide bound: no saturation inside the window

@@ -223,13 +223,16 @@ _value_and_grad = jax.jit(_value_and_grad_fwd, static_argnames=("sim", "n_ticks"
 
 @dataclasses.dataclass(frozen=True)
 class TuneResult:
-    """Tuned design, its gains, and the loss history (train loss per step, seconds spent)."""
+    """What a tuning run returns, the pendulum's (:func:`tune`) and a humanoid's
+    (:func:`reach_jax.humanoid.tune.tune`): the tuned design, the train loss per step, the seconds spent
+    descending and compiling, and the controller built from the design (None: the caller builds it on its
+    own plant, as the humanoid's :func:`~reach_jax.humanoid.removal.controller`)."""
 
     design: DesignParams
-    controller: BalanceController
     history: np.ndarray
     seconds: float
     compile_seconds: float
+    controller: BalanceController | None = None
 
 
 def tune(
@@ -272,7 +275,7 @@ def tune(
         lambda th: compiled(th, sim.mjx_model, train, u_max), theta, opt, lo, hi, steps, "tuning gains", progress
     )
     design = params_to_design(best, u_max)
-    return TuneResult(design, design_controller(sim, design, decimation), history, seconds, t_compile)
+    return TuneResult(design, history, seconds, t_compile, controller=design_controller(sim, design, decimation))
 
 
 def descend(value_and_grad, theta, opt, lo, hi, steps: int, description: str, progress: bool = True):

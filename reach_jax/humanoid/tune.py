@@ -24,9 +24,11 @@ import numpy as np
 import optax
 
 from reach_jax.balance.controller import DesignParams
-from reach_jax.balance.tune import TUNED, descend, design_to_params, params_to_design
+from reach_jax.balance.tune import TUNED, TuneResult, descend, design_to_params, params_to_design
 from reach_jax.errors import InvalidParameterError
 from reach_jax.humanoid import removal
+from reach_jax.humanoid import sequence as hseq
+from reach_jax.humanoid import sim as hsim
 from reach_jax.linalg import full_precision
 
 
@@ -50,7 +52,7 @@ def loss(theta, sim, mx, keys_qpos, keys_ff, xy, masses, u_max, w: WindowLoss, p
     pre = None if prefix_theta is None else removal.controller(sim, params_to_design(prefix_theta, u_max))
     start = int(round((sim.options.settle + w.start_segment * sim.options.segment) / sim.dt))
     length = int(round(w.segments * sim.options.segment / sim.dt))
-    tr = jax.vmap(lambda k, f, q, m: removal.window_trace(sim, mx, c, k, f, q, m, start, length, pre), (0, 0, 0, 0))(
+    tr = jax.vmap(lambda k, f, q, m: hseq.window_trace(sim, mx, c, k, f, q, m, start, length, pre), (0, 0, 0, 0))(
         keys_qpos, keys_ff, xy, masses
     )
     short = jax.nn.relu(w.margin - tr.margin) / w.margin
@@ -67,18 +69,8 @@ def _value_and_grad(sim, w: WindowLoss):
     return jax.jit(vg)
 
 
-@dataclasses.dataclass(frozen=True)
-class TuneResult:
-    """Tuned design, the loss history per step, and the seconds spent (compile apart)."""
-
-    design: DesignParams
-    history: np.ndarray
-    seconds: float
-    compile_seconds: float
-
-
 def tune(
-    sim: removal.RemovalSim,
+    sim: hsim.RemovalSim,
     at,
     masses,
     steps: int = 10,
@@ -97,7 +89,7 @@ def tune(
     at = np.atleast_2d(np.asarray(at, np.float64))
     masses = np.broadcast_to(np.asarray(masses, np.float64), (at.shape[0],))
     keys, ff, xy = removal.prepare(sim, at, masses)
-    f32 = lambda a: jnp.asarray(a, removal.sim_dtype())  # noqa: E731
+    f32 = lambda a: jnp.asarray(a, hsim.sim_dtype())  # noqa: E731
     init = init or removal.design(sim)
     u_max = f32(init.u_max)
     theta = f32(design_to_params(init))
@@ -107,7 +99,7 @@ def tune(
     lo = jnp.log(f32([lo[f] for f in TUNED for _ in range(2)]))
     hi = jnp.log(f32([hi[f] for f in TUNED for _ in range(2)]))
     theta = jnp.clip(theta, lo, hi)
-    args = (removal.mjx_model(sim), f32(keys.qpos), ff, f32(xy), f32(masses), u_max)
+    args = (hsim.mjx_model(sim), f32(keys.qpos), ff, f32(xy), f32(masses), u_max)
     fn = _value_and_grad(sim, window)
     t0 = time.perf_counter()
     compiled = fn.lower(theta, *args).compile()
