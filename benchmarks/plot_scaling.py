@@ -9,7 +9,7 @@ import json
 import pathlib
 import sys
 
-from reach_jax.bench.suite import plot_scaling
+from reach_jax.plotting import plot_scaling
 
 
 def main(argv: list[str]) -> int:

@@ -141,7 +141,9 @@ def balance(args) -> int:
     out = metrics.as_dict(o)
     out = {"scenario": args.scenario, "mass_kg": args.mass, "controller": name, "duration_s": args.duration, **out}
     if args.plot:
-        _plot_balance(traj, sim, args.plot, f"{args.scenario} ({name})")
+        from reach_jax.plotting import plot_balance
+
+        plot_balance(traj, sim, args.plot, f"{args.scenario} ({name})")
         out["plot"] = str(args.plot)
     if args.json:
         print_json(out)
@@ -152,35 +154,6 @@ def balance(args) -> int:
         print("reach-jax: the simulation diverged (a non-finite state): no outcome is valid", file=sys.stderr)
         return 1
     return 0
-
-
-def _plot_balance(traj, sim, path, title) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    t = np.asarray(traj.t)
-    x0, x1, _, _ = sim.spec.support_polygon()
-    fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for i, lab in enumerate(("x (sagittal)", "y (lateral)")):
-        ax[0].plot(t, 1e3 * np.asarray(traj.zmp[:, i]), label=f"ZMP {lab}")
-    ax[0].axhline(1e3 * x1, color="k", lw=0.5, ls="--")
-    ax[0].axhline(1e3 * x0, color="k", lw=0.5, ls="--", label="sole edges (x)")
-    ax[0].set_ylabel("ZMP (mm)")
-    ax[0].legend(fontsize=8)
-    ax[1].plot(t, 1e3 * np.asarray(traj.u))
-    ax[1].set_ylabel("COM reference u (mm)")
-    ax[1].legend(["x", "y"], fontsize=8)
-    ax[2].plot(t, np.asarray(traj.force))
-    ax[2].set_ylabel("hand force (N)")
-    ax[2].legend(["x", "y", "z"], fontsize=8)
-    ax[2].set_xlabel("time (s)")
-    ax[0].set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def tune(args) -> int:

@@ -19,6 +19,7 @@ import numpy as np
 
 from reach_jax import sharding
 from reach_jax import validate as V
+from reach_jax._progress import progress_bar
 from reach_jax.arm import ArmIKOptions, resolve_method
 from reach_jax.errors import InvalidParameterError, ShapeError, UnknownNameError
 from reach_jax.kinematics import shoulder_position
@@ -173,7 +174,7 @@ def _select_state_batch(
     return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload, *state)
 
 
-def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reach, devices) -> PostureSolution:
+def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reach, devices, progress=False):
     """select_postures on the CPU: one pass in every lane, then further passes for the unsettled lanes only.
 
     The same passes and the same answers as the in-lane loop of :func:`select_posture`, at the cost of the
@@ -181,6 +182,7 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
     lanes, one program of the next power of two (at least 64) runs the first pass and the retries. Above, the
     first pass runs in chunks of 8192 lanes and skips what only a retry reads (the nearest distance), and the
     retries run in chunks of 4096 lanes: two programs for every such N, compiled with the first call.
+    ``progress``: a progress bar over the first pass's chunks (on an interactive stderr).
     """
     mm = args[1]
     static = (robot, table, hand, options, ik_options, mm_rtol, reach)
@@ -201,8 +203,11 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
         sol, (ask, frac, settled) = first(np.arange(n), chunk, fresh=False)
     else:
         chunk = _FALLBACK_CHUNK
-        parts = [first(np.arange(s, min(s + _FIRST_CHUNK, n)), _FIRST_CHUNK, fresh=True)
-                 for s in range(0, n, _FIRST_CHUNK)]  # fmt: skip
+        parts = []
+        with progress_bar(n, "selecting postures", enabled=progress) as bar:
+            for s in range(0, n, _FIRST_CHUNK):
+                parts.append(first(np.arange(s, min(s + _FIRST_CHUNK, n)), _FIRST_CHUNK, fresh=True))
+                bar.advance(min(_FIRST_CHUNK, n - s))
         sol, (ask, frac, settled) = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
     key = ("select", chunk, str(mm.dtype), robot.name, table.robot_key, hand, options, ik_options, mm_rtol, reach)
     if n > _FALLBACK_CHUNK and key not in _FALLBACK_COMPILED:  # compiled with the first call: later calls never do
@@ -395,6 +400,7 @@ def select_postures(
     reach: str = "band",
     refine: str = "off",
     refine_options: RefineOptions | None = None,
+    progress: bool = False,
 ) -> PostureSolution:
     """Batched full posture selection (paper Fig. 4 plus arm IK), jitted.
 
@@ -423,6 +429,8 @@ def select_postures(
             lanes refined run it; on an accelerator or under a user's jit every lane does. Displacement
             objective only.
         refine_options: :class:`~reach_jax.refine.RefineOptions`.
+        progress: show a progress bar on an interactive stderr while a large batch runs on the CPU (its
+            first pass runs in chunks of 8192 lanes); elsewhere the batch is one program and shows none.
     """
     check_hand(hand)
     if invalid not in INVALID:
@@ -447,7 +455,7 @@ def select_postures(
     args = [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))]
     options, ik_options = options or SolverOptions(), resolve_method(ik_options or ArmIKOptions(), base.arm)
     if host_fallback() and not V.traced(args, robot, table):  # retries for the unsettled lanes only
-        sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices)
+        sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices, progress)
         if refine != "off":
             sol = _refine_on_host(sol, args, robot, hand, refine, refine_options, ik_options, float(mm_rtol))
         return _finish(sol, invalid)

@@ -22,7 +22,6 @@ import numpy as np
 from reach_jax._cli_common import CLIError, finite_or_none, note, plural, print_json
 from reach_jax.errors import ReachJaxError
 
-CHUNK = 65_536
 HANDS = ("right", "left")
 OUTPUT_OPTIONS = ("out", "plot", "save", "render", "frame", "video")  # every option that names a file to write
 
@@ -209,7 +208,7 @@ def _energies(targets, sol, args, robot, options) -> np.ndarray:
 
 
 def _select(args, targets, options):
-    """Run select_postures in chunks; return (solution as NumPy, robot, elapsed seconds)."""
+    """Run select_postures; return (solution as NumPy, robot, elapsed seconds)."""
     import jax
 
     if args.float64:
@@ -237,23 +236,9 @@ def _select(args, targets, options):
         reach=args.reach,
         refine=args.refine,
     )
-    n = targets.shape[0]
-    parts = []
-    from reach_jax._progress import progress_bar
-
     t0 = time.perf_counter()
-    with progress_bar(total=n, description="solving", enabled=n > CHUNK) as bar:
-        for s in range(0, n, CHUNK):
-            chunk = targets[s : s + CHUNK].astype(dtype)
-            if chunk.shape[0] < CHUNK and n > CHUNK:  # keep one compiled shape: pad the last chunk
-                pad = np.repeat(chunk[-1:], CHUNK - chunk.shape[0], 0)
-                sol = rj.select_postures(np.concatenate([chunk, pad]), args.mm, **kw)
-                sol = jax.tree_util.tree_map(lambda x, k=chunk.shape[0]: x[:k], sol)
-            else:
-                sol = rj.select_postures(chunk, args.mm, **kw)
-            parts.append(jax.tree_util.tree_map(np.asarray, sol))
-            bar.advance(chunk.shape[0])
-    sol = jax.tree_util.tree_map(lambda *x: np.concatenate(x), *parts)
+    sol = rj.select_postures(targets.astype(dtype), args.mm, **kw, progress=True)
+    sol = jax.tree_util.tree_map(np.asarray, sol)
     return sol, robot, time.perf_counter() - t0
 
 
@@ -394,7 +379,9 @@ def _motion(args) -> int:
             for k in range(args.samples)
         ]
         if args.plot is not None:  # dense, whatever --samples is: a coarse polyline hides near-singular dips
-            _plot_motion(args.plot, motion(PLOT_SAMPLES), m)
+            from reach_jax.plotting import plot_motion
+
+            plot_motion(args.plot, motion(PLOT_SAMPLES), m)
             out["plot"] = str(args.plot)
     if args.json:
         print_json(out)
@@ -419,29 +406,6 @@ def _motion(args) -> int:
 
 
 PLOT_SAMPLES = 401
-
-
-def _plot_motion(path: pathlib.Path, m: dict, printed: dict) -> None:
-    """The dense motion ``m`` as curves, the printed samples as dots on the manipulability curve."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a, b) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
-    a.plot(m["t"], m["mm"], color="k")
-    a.plot(printed["t"], printed["mm"], "o", color="k", ms=3, label="printed samples")
-    a.legend(fontsize=8)
-    a.set_ylabel("manipulability √det(JJᵀ)")
-    a.set_title("Reaching motion (cf. Fig. 6)")
-    b.plot(m["t"], m["theta"][:, 0], label="θ1 height (m)")
-    b.plot(m["t"], m["theta"][:, 1], label="θ2 pitch (rad)")
-    b.plot(m["t"], m["theta"][:, 2], label="θ3 yaw (rad)")
-    b.set_xlabel("t (s)")
-    b.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------- table, bench
@@ -518,7 +482,9 @@ def _bench(args) -> int:
             log("  " + ", ".join(f"{k} {env[k]}" for k in ("device", "jax", "mujoco", "date") if k in env))
     problems = [p for what, r in results.items() for p in suite.check(what, r)]
     if args.plot is not None and args.what != "energy":
-        suite.plot_scaling({"": results}, args.plot)
+        from reach_jax.plotting import plot_scaling
+
+        plot_scaling({"": results}, args.plot)
         log(f"wrote {args.plot}")
     return _bench_report(args, results, problems, log)
 

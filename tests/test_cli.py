@@ -428,10 +428,10 @@ def test_one_target_is_singular(capsys, tmp_path, table_file):
 
 def test_motion_plot_is_dense_whatever_samples(capsys, tmp_path, table_file, monkeypatch):
     """The plotted curve has PLOT_SAMPLES points even for --samples 3 (a coarse polyline hides singular dips)."""
-    from reach_jax import cli
+    from reach_jax import cli, plotting
 
     seen = {}
-    monkeypatch.setattr(cli, "_plot_motion", lambda path, m, printed: seen.update(dense=m, printed=printed))
+    monkeypatch.setattr(plotting, "plot_motion", lambda path, m, printed: seen.update(dense=m, printed=printed))
     rc, _, err = _run(capsys, "motion", "--target", "-0.40", "-0.25", "0.10", "--table", str(table_file),
                       "--samples", "3", "--plot", str(tmp_path / "m.png"))  # fmt: skip
     assert rc == 0, err

@@ -127,29 +127,9 @@ def bench_energy(
             grad.append(row_from_times(f"dΘ*/dT ({objective}), jacfwd", m, c, ts, group="energy", note=ok))
             log(fmt_row(grad[-1]))
     if plot is not None:
-        _plot(plot, scatter, measure)
+        from reach_jax.plotting import plot_energy_savings
+
+        plot_energy_savings(plot, scatter, measure)
         log(f"  wrote {plot}")
     rows = [dataclasses.asdict(x) for x in rows + (grad or [])]
     return {"env": environment(), "dtype": dtype, "rows": rows, "savings": savings}
-
-
-def _plot(path, scatter, measure: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(scatter), figsize=(4.2 * len(scatter), 4), squeeze=False)
-    for ax, (payload, e_d, e_e) in zip(axes[0], scatter):
-        top = float(max(e_d.max(), e_e.max())) * 1.05
-        ax.scatter(e_d, e_e, s=4, alpha=0.5)
-        ax.plot([0, top], [0, top], "k--", lw=0.8, label="equal energy")
-        ax.set_xlabel("displacement-optimal posture (J)")
-        ax.set_ylabel("energy-optimal posture (J)")
-        ax.set_title(f"{measure} work, reach + lift back, {payload:g} kg\nmedian saved {np.median(e_d - e_e):.0f} J")
-        ax.set_xlim(0, top)
-        ax.set_ylim(0, top)
-        ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
