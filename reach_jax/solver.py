@@ -44,70 +44,43 @@ from reach_jax.validate import in_range
 class SolverOptions:
     """Static settings of the pelvis LM solve (hashable; changing one recompiles).
 
+    Why the defaults are what they are, with the measurements behind them: benchmarks/RESULTS.md,
+    "Solver settings".
+
     Attributes:
-        max_iter: fixed number of LM iterations per lane; default 12, and 30 for
-            the signed energy (the paper's criterion), whose optimum lies on the
-            bounds (gravity's work is linear in θ1 and falls with |θ2|): from the
-            grid start 2 of 6 sample targets needed more than 12.
+        max_iter: fixed number of LM iterations per lane; None: 12, and 30 for the signed energy (the
+            paper's criterion), whose optimum lies on the bounds.
         damping: W_N = damping · I of eq. 2.11.
-        residual_weights: diagonal of W_E (eq. 2.11–2.12), length 3 + m, or
-            None for identity.
+        residual_weights: diagonal of W_E (eq. 2.11–2.12), length 3 + m, or None for identity.
         max_step: largest |Δθ_i| of one step (m for θ1, rad for θ2, θ3).
-        tol: convergence tolerance on the scaled KKT residual; None picks
-            1e-5 for float32 and 1e-10 for float64.
-        reach_tol: slack (m) of the infeasibility certificate
-            (:func:`certainly_unreachable`).
+        tol: convergence tolerance on the scaled KKT residual; None: 1e-5 for float32, 1e-10 for float64.
+        reach_tol: slack (m) of the infeasibility certificate (:func:`certainly_unreachable`).
         unroll: unroll factor of the iteration loop (a speed knob).
-        track_iterations: record the iteration at which the convergence test
-            first held (else ``iterations`` is −1). Off by default: evaluating
-            the test inside the loop made the batched solve ~3× slower on CPU.
-        starts: 1 runs LM from one start only (the paper, from Θ0); 2 adds
-            the other start as a fallback for lanes whose first run gave no
-            valid answer and is not certified unreachable
-            (:func:`combine_starts`). The problem is non-convex: on feasible
-            random targets the single start ended on a wrong branch, or cycled
-            against a bound (clip, release, clip), for ~5 % of lanes; with the
-            fallback ~1.7 %. The method is local: a converged lane is a
-            constrained *local* minimum (KKT and second-order conditions). For
-            the displacement objective the second start, the grid's best node,
-            runs in every lane and the lower of two valid minima is kept, so
-            the answer is the global one wherever the grid lands in its basin.
-            For the energy objectives the batched :func:`reach_jax.solve_pelvis`
-            on the CPU re-runs only the failed lanes, compacted (same results).
-        start: the first start: "theta0" (Θ0 clipped to the bounds),
-            "height" (Θ0 with θ1 moved onto the constraint, :func:`_height_start`),
-            "grid" (the best node of a coarse pitch × yaw search with the height
-            in closed form, :func:`_grid_start`), "displacement" (the
-            displacement-optimal posture, solved first in the same lane: cheap
-            next to an energy solve) or "auto" (= "theta0"; "grid" for the signed
-            energy: from Θ0, 6 of 6 sample targets ended MAX_ITER, from the grid
-            none, at 30 iterations). The fallback start
-            (``starts=2``) is "grid" for the
-            displacement objective and "displacement" for the energy ones
-            after "theta0", and "theta0" after the others. For the energy
-            objective the Θ0 start is the one that converges: from the
-            displacement optimum only ~20 % of 64 random reachable lanes gave
-            a valid answer (58/64 from Θ0), because the positive-work height
-            term g·M·|Δθ1| is flat outside its smoothing band and the
-            undamped Newton step overshoots the band, so θ1 cycles against
-            its bound.
-        objective: what f of the KKT system minimises (§2.3):
-            "displacement", f = Σ W_S,i (θ_i − θ0_i)² (eq. 2.17);
-            "energy", f = E/E_unit + energy_reg·(displacement), E the energy
-            of :func:`reach_jax.energy.posture_energy` and E_unit =
-            m_total·g·1 m (:meth:`EnergyOptions.scale`);
-            "weighted", f = displacement + energy_weight·E/E_unit.
+        track_iterations: record the iteration at which the convergence test first held (else
+            ``iterations`` is −1); off by default, as it slows the loop.
+        starts: 1 runs LM from one start only (the paper, from Θ0); 2 adds the fallback start
+            (:func:`combine_starts`). The method is local: a converged lane is a constrained *local*
+            minimum (KKT and second-order conditions). For the displacement objective the second start
+            runs in every lane and the lower of two valid minima is kept; for the energy objectives the
+            batched :func:`reach_jax.solve_pelvis` on the CPU re-runs only the failed lanes (same results).
+        start: the first start: "theta0" (Θ0 clipped to the bounds), "height" (Θ0 with θ1 moved onto the
+            constraint, :func:`_height_start`), "grid" (the best node of a coarse pitch × yaw search with
+            the height in closed form, :func:`_grid_start`), "displacement" (the displacement-optimal
+            posture, solved first in the same lane) or "auto" ("theta0"; "grid" for the signed energy).
+            The fallback start is "grid" for the displacement objective and "displacement" for the
+            energy ones after "theta0", and "theta0" after the others.
+        objective: what f of the KKT system minimises (§2.3): "displacement", f = Σ W_S,i (θ_i − θ0_i)²
+            (eq. 2.17); "energy", f = E/E_unit + energy_reg·(displacement), E the energy of
+            :func:`reach_jax.energy.posture_energy` and E_unit = m_total·g·1 m
+            (:meth:`EnergyOptions.scale`); "weighted", f = displacement + energy_weight·E/E_unit.
         energy_weight: weight of the energy term for "weighted".
-        energy_reg: weight of the displacement term for "energy". Gravity
-            barely loads yaw, so without it yaw is nearly free and the
-            minimum is not isolated (the second-order test fails).
+        energy_reg: weight of the displacement term for "energy": gravity barely loads yaw, so without
+            it the minimum is not isolated (the second-order test fails).
         energy: the energy model, measure and profile (:class:`EnergyOptions`).
-        grid: nodes per axis of the "grid" start (:func:`_grid_start`): pitch × yaw over the bounds, the
-            height in closed form, the node of least objective.
-        implicit_diff: differentiate the solution by the implicit function
-            theorem on the KKT system (:mod:`reach_jax.implicit`); False
-            differentiates through the unrolled LM iterations instead (for
-            comparison; slower and less accurate for a small ``max_iter``).
+        grid: nodes per axis of the "grid" start (:func:`_grid_start`).
+        implicit_diff: differentiate the solution by the implicit function theorem on the KKT system
+            (:mod:`reach_jax.implicit`); False differentiates through the unrolled LM iterations
+            (slower, and less accurate for a small ``max_iter``).
     """
 
     max_iter: int | None = None
