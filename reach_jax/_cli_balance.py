@@ -113,7 +113,8 @@ def simulate(sim, controller, s, duration: float):
     # what the program closes over: the model (spec, mujoco), its rest state and indices, the horizon
     digest = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()  # noqa: E731
     key = repr((repr(sim.spec), mujoco.__version__, version("mujoco-mjx"), digest(sim.qpos0), digest(sim.qvel0),
-                digest(sim.corner_z0), sim.body_id, sim.hand_site, sim.ft_sites, sim.corner_sites, n, dec))  # fmt: skip
+                digest(sim.corner_z0), sim.body_id, sim.hand_site, sim.ft_sites, sim.ft_sensors, sim.corner_sites,
+                n, dec))  # fmt: skip
     tr, out = exported_call("balance-simulate", run, (sim.mjx_model, controller, s), key)
     return rollout.Trajectory(**tr), metrics.Outcome(**out)
 

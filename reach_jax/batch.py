@@ -369,6 +369,7 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
 _FALLBACK_CHUNK = 4096
 _FIRST_CHUNK = 8192  # select_postures' first pass above _FALLBACK_CHUNK lanes
 _MIN_BUCKET = 64  # the least lanes a host program is compiled for
+_PROGRESS_CHUNK = 65_536  # select_postures(progress=True) on an accelerator
 _FALLBACK_COMPILED: set = set()
 
 
@@ -429,8 +430,10 @@ def select_postures(
             lanes refined run it; on an accelerator or under a user's jit every lane does. Displacement
             objective only.
         refine_options: :class:`~reach_jax.refine.RefineOptions`.
-        progress: show a progress bar on an interactive stderr while a large batch runs on the CPU (its
-            first pass runs in chunks of 8192 lanes); elsewhere the batch is one program and shows none.
+        progress: show a progress bar on an interactive stderr for a large batch. On the CPU the first
+            pass runs in chunks of 8192 lanes anyway; on an accelerator a batch of more than 65,536 lanes
+            then runs in chunks of 65,536 (the last padded: one program, and bounded memory) instead of as
+            one program.
     """
     check_hand(hand)
     if invalid not in INVALID:
@@ -460,7 +463,17 @@ def select_postures(
             sol = _refine_on_host(sol, args, robot, hand, refine, refine_options, ik_options, float(mm_rtol))
         return _finish(sol, invalid)
     static = (robot, table, hand, options, ik_options, float(mm_rtol), invalid, reach, refine, refine_options)
-    return sharding.call(select_batch, args, static, devices)
+    if not progress or n <= _PROGRESS_CHUNK or V.traced(args, robot, table):
+        return sharding.call(select_batch, args, static, devices)
+    host, parts = [np.asarray(a) for a in args], []
+    with progress_bar(n, "selecting postures") as bar:
+        for s in range(0, n, _PROGRESS_CHUNK):
+            ids = np.arange(s, min(s + _PROGRESS_CHUNK, n))
+            out = sharding.call(select_batch, [jnp.asarray(a[_padded(ids, _PROGRESS_CHUNK)]) for a in host], static,
+                                devices)  # fmt: skip
+            parts.append(jax.tree_util.tree_map(lambda v, k=ids.size: np.asarray(v)[:k], out))
+            bar.advance(ids.size)
+    return jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs)), *parts)
 
 
 def select_postures_two_hands(

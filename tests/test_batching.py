@@ -331,3 +331,27 @@ def test_property_lanes_independent_of_batch(robot, lanes, perm_seed):
     assert np.all(np.abs(np.linalg.norm(T - P, axis=1) - l0)[ok] < _DIST_TOL)
     assert np.all((theta[ok] >= lo) & (theta[ok] <= hi))
     assert np.all(np.isnan(theta[~ok]))  # a lane without an answer has no posture
+
+
+def test_progress_chunks_an_accelerator_batch_into_one_program(robot, small_table, monkeypatch):
+    """``select_postures(progress=True)`` on an accelerator (the in-lane path; here the CPU with its host passes
+    turned off) runs a large batch in padded chunks of one size: the answers are the chunk program's, lane for
+    lane, and no second program is compiled for the last, short chunk."""
+    from reach_jax import batch
+
+    monkeypatch.setattr(batch, "host_fallback", lambda: False)
+    monkeypatch.setattr(batch, "_PROGRESS_CHUNK", 64)
+    rng = np.random.default_rng(21)
+    T = np.column_stack([rng.uniform(0.2, 0.5, 130), rng.uniform(-0.5, -0.2, 130), rng.uniform(0.6, 1.0, 130)])
+    kw = dict(robot=robot, hand="right", table=small_table)
+    head = rj.select_postures(T[:64], 0.03, **kw)  # the chunk program
+    tail = rj.select_postures(np.concatenate([T[128:], np.repeat(T[128:129], 62, axis=0)]), 0.03, **kw)
+    with compile_events() as events:
+        out = rj.select_postures(T, 0.03, progress=True, **kw)
+    assert batch_programs(events) == []  # every chunk, the short last one too, ran the 64-lane program
+    assert out.status.shape == (130,)
+    np.testing.assert_array_equal(np.asarray(out.status[:64]), np.asarray(head.status))
+    np.testing.assert_array_equal(np.asarray(out.theta[:64]), np.asarray(head.theta))
+    np.testing.assert_array_equal(np.asarray(out.status[128:]), np.asarray(tail.status[:2]))
+    np.testing.assert_array_equal(np.asarray(out.q_arm[128:]), np.asarray(tail.q_arm[:2]))
+    assert np.mean(rj.Status.is_ok(np.asarray(out.status))) > 0.5  # the answers are answers, not padding

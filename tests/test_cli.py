@@ -169,11 +169,9 @@ def test_balance_choices_match_the_library():
 
 def test_humanoid_controller_choices_match_the_library():
     from reach_jax import _cli_humanoid
-    from reach_jax.balance import presets
     from reach_jax.humanoid import removal
 
     assert _cli_humanoid.CONTROLLERS == removal.CONTROLLERS
-    assert set(removal.CONTROLLERS) <= set(presets.CONTROLLERS)
 
 
 @pytest.mark.parametrize(

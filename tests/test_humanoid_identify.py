@@ -109,7 +109,7 @@ def test_damping_loop_damps_the_sway_after_a_push(sim):
     G1 pushed at the hand (20 N forward, 10 N left, for 1 s): the ZMP's sway in the second after the push is
     a tenth of the open loop's or less."""
     from reach_jax.balance.controller import ControllerState, controller_step
-    from reach_jax.balance.zmp import zmp_from_sensors
+    from reach_jax.balance.zmp import sensor_readings, zmp_from_sensors
     from reach_jax.humanoid import removal
 
     feet = np.asarray(sim.rig.foot_sites)
@@ -124,8 +124,7 @@ def test_damping_loop_damps_the_sway_after_a_push(sim):
         cs = ControllerState.zeros(jnp.zeros(()).dtype)
         z = []
         for k in range(int(3.0 / sim.dt)):
-            sd = np.stack([d.sensordata[a : a + 3] for a in sim.sensor_adr]).reshape(2, 2, 3)
-            y = np.asarray(zf(sd[:, 0], sd[:, 1], d.site_xpos[feet], d.site_xmat[feet].reshape(2, 3, 3))[0]) - centre
+            y = np.asarray(zf(*sensor_readings(d, sim.sensor_adr, feet))[0]) - centre
             u = np.zeros(2)
             if closed:
                 u, cs = step(cs, jnp.asarray(y, cs.u.dtype))

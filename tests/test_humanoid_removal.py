@@ -36,7 +36,7 @@ def test_scene_keeps_only_floor_contacts_and_has_foot_sensors(sim):
 
 def test_sensor_zmp_matches_the_com_when_standing_still(sim):
     """Eq. 3.3 on the soles' F/T sensors (C MuJoCo) equals the COM's floor projection at rest."""
-    from reach_jax.balance.zmp import zmp_from_sensors
+    from reach_jax.balance.zmp import zmp_at
 
     m = sim.m
     d = mujoco.MjData(m)
@@ -44,9 +44,8 @@ def test_sensor_zmp_matches_the_com_when_standing_still(sim):
     d.ctrl[:] = sim.rig.qpos_home[sim.act_qadr]
     for _ in range(int(1.0 / sim.dt)):
         mujoco.mj_step(m, d)
-    sd = np.stack([d.sensordata[a : a + 3] for a in sim.sensor_adr]).reshape(2, 2, 3)
     feet = sim.rig.foot_sites
-    zmp, fz = zmp_from_sensors(sd[:, 0], sd[:, 1], d.site_xpos[feet], d.site_xmat[feet].reshape(2, 3, 3))
+    zmp, fz = zmp_at(d, sim.sensor_adr, feet)  # the reader the rollout uses; the COM at rest is the oracle
     assert float(fz) == pytest.approx(
         9.81 * (float(sim.rig.robot.m_total) - sum(m.body_mass[m.site_bodyid[feet]])), rel=0.05
     )
@@ -74,7 +73,7 @@ def test_feedforward_holds_a_key_posture_without_sag(sim):
 def test_ankle_offset_sign_and_zmp_feedthrough(sim):
     """A positive ankle-pitch offset leans the G1 back (the COM moves −x) after an immediate forward ZMP jump:
     the non-minimum-phase response of eq. 3.4 (D < 0 for a COM command), and the sign the rollout uses."""
-    from reach_jax.balance.zmp import zmp_from_sensors
+    from reach_jax.balance.zmp import zmp_at
 
     m, d = sim.m, mujoco.MjData(sim.m)
     d.qpos[:] = np.concatenate([sim.rig.qpos_home, [5.0, 5.0, sim.scene.box_half[2], 1, 0, 0, 0]])
@@ -84,8 +83,7 @@ def test_ankle_offset_sign_and_zmp_feedthrough(sim):
     feet = sim.rig.foot_sites
 
     def zmp_x():
-        sd = np.stack([d.sensordata[a : a + 3] for a in sim.sensor_adr]).reshape(2, 2, 3)
-        return float(zmp_from_sensors(sd[:, 0], sd[:, 1], d.site_xpos[feet], d.site_xmat[feet].reshape(2, 3, 3))[0][0])
+        return float(zmp_at(d, sim.sensor_adr, feet)[0][0])
 
     z0, c0 = zmp_x(), d.subtree_com[sim.rig.root_body, 0]
     d.ctrl[sim.pitch_act] += 0.02

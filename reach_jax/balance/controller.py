@@ -103,8 +103,8 @@ def design_gains(plant_d: StateSpace, design: DesignParams) -> ControllerGains:
     return ControllerGains(K=K, L=L, kp=design.kp, ki=design.ki, u_max=design.u_max, dt=plant_d.dt)
 
 
-def open_loop_gains(u_max: float = 0.1, dt: float = 0.004) -> ControllerGains:
-    """All gains zero: the COM reference stays at 0 (the uncontrolled robot)."""
+def open_loop_gains(u_max=0.1, dt: float = 0.004) -> ControllerGains:
+    """All gains zero: the COM reference stays at 0 (the uncontrolled robot). ``u_max``: m, scalar or (2,)."""
     z = jnp.zeros((2,))
     return ControllerGains(K=jnp.zeros((2, 2)), L=jnp.zeros((2, 2)), kp=z, ki=z, u_max=z + u_max, dt=dt)
 

@@ -207,6 +207,7 @@ class BalanceSim:
     body_id: int
     hand_site: int
     ft_sites: tuple[int, int]
+    ft_sensors: tuple[int, int, int, int]
     corner_sites: tuple[int, ...]
     corner_z0: np.ndarray
 
@@ -247,6 +248,9 @@ def make_sim(spec: BalanceModelSpec | None = None) -> BalanceSim:
         body_id=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "body"),
         hand_site=site("hand"),
         ft_sites=(site("foot_r_ft"), site("foot_l_ft")),
+        ft_sensors=tuple(
+            int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, s)]) for s in ("f_r", "t_r", "f_l", "t_l")
+        ),  # fmt: skip
         corner_sites=corners,
         corner_z0=d.site_xpos[list(corners), 2].copy(),
     )

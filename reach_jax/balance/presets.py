@@ -17,7 +17,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax.balance.controller import ControllerGains, DesignParams, design_gains
+from reach_jax.balance.controller import DesignParams, design_gains, open_loop_gains
 from reach_jax.balance.plant import StateSpace
 from reach_jax.balance.rollout import BalanceController
 from reach_jax.errors import UnknownNameError
@@ -51,13 +51,12 @@ def named_controller(name: str, plant_d: StateSpace, design: DesignParams, pi=No
     PI gains alone, or ``pi = (kp, ki)`` where given. ``lqr`` is built by :mod:`reach_jax.balance.tune`,
     which owns the LQR weights.
     """
-    if name not in CONTROLLERS or name == "lqr":
-        raise UnknownNameError(f"unknown controller {name!r}: expected one of {CONTROLLERS[:-1]}")
-    z = jnp.zeros_like(design.kp)
+    built_here = tuple(n for n in CONTROLLERS if n != "lqr")
+    if name not in built_here:
+        raise UnknownNameError(f"unknown controller {name!r}: expected one of {built_here}")
     if name == "open-loop":  # all gains zero: the COM reference stays 0
-        k0 = jnp.zeros((2, 2), z.dtype)
-        gains = ControllerGains(K=k0, L=k0, kp=z, ki=z, u_max=design.u_max, dt=plant_d.dt)
-        return BalanceController(plant_d, gains)
+        return BalanceController(plant_d, open_loop_gains(design.u_max, plant_d.dt))
+    z = jnp.zeros_like(design.kp)
     if name == "damping":
         design = dataclasses.replace(design, kp=z, ki=z)
     gains = design_gains(plant_d, design)

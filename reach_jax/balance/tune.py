@@ -169,7 +169,7 @@ BASELINES = ("open-loop", "paper", "lqr")
 def baseline_controllers(
     sim: BalanceSim, decimation: int = DECIMATION, names=BASELINES
 ) -> dict[str, BalanceController]:
-    """The named baselines for ``sim`` (default all of :data:`BASELINES`, names of
+    """The named baselines for ``sim``: names of :data:`BASELINES` (default all; spelled as in
     :data:`reach_jax.balance.presets.CONTROLLERS`); builds only those asked for."""
     builders = {
         "open-loop": lambda: named_controller("open-loop", controller_plant(sim, decimation), paper_design(sim)),
@@ -221,7 +221,7 @@ def _value_and_grad_fwd(theta, sim, mx, scenarios, n_ticks, decimation, u_max, w
 _value_and_grad = jax.jit(_value_and_grad_fwd, static_argnames=("sim", "n_ticks", "decimation", "weights"))
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class TuneResult:
     """What a tuning run returns, the pendulum's (:func:`tune`) and a humanoid's
     (:func:`reach_jax.humanoid.tune.tune`): the tuned design, the train loss per step, the seconds spent
@@ -275,7 +275,8 @@ def tune(
         lambda th: compiled(th, sim.mjx_model, train, u_max), theta, opt, lo, hi, steps, "tuning gains", progress
     )
     design = params_to_design(best, u_max)
-    return TuneResult(design, history, seconds, t_compile, controller=design_controller(sim, design, decimation))
+    controller = design_controller(sim, design, decimation)
+    return TuneResult(design=design, history=history, seconds=seconds, compile_seconds=t_compile, controller=controller)
 
 
 def descend(value_and_grad, theta, opt, lo, hi, steps: int, description: str, progress: bool = True):

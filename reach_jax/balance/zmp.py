@@ -45,8 +45,8 @@ def zmp_from_sensors(forces: jax.Array, torques: jax.Array, positions: jax.Array
 def sensor_readings(d, sensor_adr, sites):
     """The arguments of :func:`zmp_from_sensors` from an ``mjx.Data`` or a ``mujoco.MjData`` ``d``.
 
-    ``sensor_adr``: (4,) sensordata addresses of (right force, right torque, left force, left torque),
-    each a 3-vector in its site's frame; ``sites``: (2,) the ids of the (right, left) sensor sites.
+    ``sites``: (2,) the ids of the two feet's sensor sites; ``sensor_adr``: (4,) the sensordata addresses
+    of the force and the torque at ``sites[0]``, then at ``sites[1]`` (each a 3-vector in its site's frame).
     NumPy in, NumPy out (a C MuJoCo loop stays on the host); JAX arrays in, JAX arrays out.
     """
     xp = np if isinstance(d.sensordata, np.ndarray) else jnp
@@ -64,10 +64,6 @@ def zmp_at(d, sensor_adr, sites) -> tuple[jax.Array, jax.Array]:
     return zmp_from_sensors(*sensor_readings(d, sensor_adr, sites))
 
 
-PENDULUM_SENSORS = (0, 3, 6, 9)
-"""The pendulum model's sensordata addresses: right force, right torque, left force, left torque."""
-
-
 def zmp_of_data(sim, d) -> tuple[jax.Array, jax.Array]:
     """Eq. 3.3 on an ``mjx.Data`` (or ``mujoco.MjData``) of a :class:`~reach_jax.balance.model.BalanceSim`."""
-    return zmp_at(d, PENDULUM_SENSORS, sim.ft_sites)
+    return zmp_at(d, sim.ft_sensors, sim.ft_sites)

@@ -37,8 +37,8 @@ gains.
 
 The pieces: :mod:`.sim` (the scene and its identified plant, built once), :mod:`.keys` (the key
 postures and their static feedforward), :mod:`.sequence` (the rollout). This module designs the
-controllers on the sim's plant, runs a batch of boxes (:func:`remove_obstacles`), summarises the
-outcome per box and draws it.
+controllers on the sim's plant, runs a batch of boxes (:func:`remove_obstacles`) and summarises the
+outcome per box (:func:`reach_jax.plotting.plot_removal` draws it).
 """
 
 from __future__ import annotations
@@ -79,16 +79,6 @@ def controller(sim: RemovalSim, params: DesignParams | None = None) -> BalanceCo
     :func:`design`)."""
     pd = discrete_plants(sim.fits, sim.dt)
     return BalanceController(pd, design_gains(pd, params or design(sim)))
-
-
-def open_loop(sim: RemovalSim) -> BalanceController:
-    """No balance correction: the key postures and their feedforward only (a baseline)."""
-    return presets.named_controller("open-loop", discrete_plants(sim.fits, sim.dt), design(sim))
-
-
-def pi_only(sim: RemovalSim, kp: float, ki: float) -> BalanceController:
-    """The PI ZMP compensator of Fig. 10 without the observer-based damping loop (K = L = 0)."""
-    return presets.named_controller("pi", discrete_plants(sim.fits, sim.dt), design(sim), pi=(kp, ki))
 
 
 CONTROLLERS = tuple(n for n in presets.CONTROLLERS if n != "lqr")
@@ -157,7 +147,7 @@ def remove_obstacles(
 
     The balance correction is ``balance`` if given, else the pole design ``params`` if given, else the
     cooperative controller of Fig. 10 (:func:`controller` with :func:`design`'s defaults) on the plant
-    identified for this robot (``sim.fits``). :func:`open_loop` is the baseline without correction.
+    identified for this robot (``sim.fits``). ``named_controller(sim, "open-loop")`` is the baseline without correction.
     """
     from reach_jax import validate
 

@@ -21,8 +21,6 @@ from reach_jax.humanoid.rig import Rig, rig
 from reach_jax.humanoid.scene import SceneOptions, default_box_half, removal_model
 from reach_jax.robot import HumanoidModel
 
-N_KEYS = 7
-
 
 @dataclasses.dataclass(frozen=True)
 class RemovalOptions:

@@ -107,4 +107,4 @@ def tune(
     opt = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(lr))
     best, history, seconds = descend(lambda th: compiled(th, *args), theta, opt, lo, hi, steps,
                                      "tuning humanoid gains", progress)  # fmt: skip
-    return TuneResult(params_to_design(best, u_max), history, seconds, t_compile)
+    return TuneResult(design=params_to_design(best, u_max), history=history, seconds=seconds, compile_seconds=t_compile)
