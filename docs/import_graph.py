@@ -130,7 +130,8 @@ def private_uses(known=None) -> list[str]:
     return sorted(set(out))
 
 
-def _node(module: str) -> str:
+def room(module: str) -> str:
+    """The node ``module`` is drawn as: its subpackage or the CLI (:data:`GROUPS`), else its own name."""
     for prefix, group in GROUPS.items():
         if module == prefix or module.startswith(prefix + "."):
             return group
@@ -148,7 +149,7 @@ def mermaid(graph) -> str:
     edges = set()
     for a, deps in graph.items():
         for b in deps:
-            na, nb = _node(a), _node(b)
+            na, nb = room(a), room(b)
             if na != nb and na != "reach_jax" and nb not in UTILITIES:
                 edges.add((na, nb))
     lines = ["```mermaid", "graph TD"]

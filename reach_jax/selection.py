@@ -42,11 +42,11 @@ class PostureSolution:
             unless ``SolverOptions(track_iterations=True)``.
         kkt: (...,) final scaled KKT error (dimensionless).
         q_arm: (..., 7) arm joint angles (rad), (..., 2, 7) for two hands
-            [right, left]; None from :func:`solve_pelvis`.
+            [right, left]; None from :func:`~reach_jax.batch.solve_pelvis`.
         mm: (...,) achieved manipulability √det(JJᵀ) (eq. 2.1) at the full
-            posture, (..., 2) for two hands; None from :func:`solve_pelvis`.
+            posture, (..., 2) for two hands; None from :func:`~reach_jax.batch.solve_pelvis`.
         hand_error: (...,) palm position error (m) at the full posture; None
-            from :func:`solve_pelvis`.
+            from :func:`~reach_jax.batch.solve_pelvis`.
     """
 
     theta: jax.Array
@@ -136,7 +136,7 @@ MM_RTOL = 1e-3
 """Default relative tolerance on the manipulability: a valid lane has mm ≥ mm_des·(1 − MM_RTOL)."""
 
 PASSES = 4
-"""table → pelvis → arm passes of :func:`select_postures` (:func:`select_posture`'s ``passes``)."""
+"""table → pelvis → arm passes of :func:`~reach_jax.batch.select_postures` (:func:`select_posture`'s ``passes``)."""
 
 
 @full_precision

@@ -1,7 +1,7 @@
 """Count JAX compilations through the public ``jax.monitoring`` events, for the no-recompilation tests.
 
 JAX records the duration event ``/jax/core/compile/jaxpr_to_mlir_module_duration`` for every program it
-lowers on a jit cache miss, with the program's name as ``fun_name`` (``jit(_solve_pelvis_batch)``), and
+lowers on a jit cache miss, with the program's name as ``fun_name`` (``jit(solve_pelvis_batch)``), and
 ``/jax/core/compile/jaxpr_trace_duration`` for every function it traces. A call served from the cache
 records neither. (Checked on jax 0.10.2.)
 """

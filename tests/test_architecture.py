@@ -31,9 +31,9 @@ def test_no_private_name_crosses_a_module():
 def test_core_does_not_import_the_halves(graph):
     """The posture core never reaches into balance/, humanoid/, bench/ or the CLI."""
     rooms = ("balance", "humanoid", "bench", "cli")
-    core = [m for m in graph if m != "reach_jax" and G._node(m) not in rooms]
+    core = [m for m in graph if m != "reach_jax" and G.room(m) not in rooms]
     assert "reach_jax.selection" in core and "reach_jax.balance.tune" not in core
-    bad = {m: sorted(d) for m in core for d in [{x for x in graph[m] if G._node(x) in rooms}] if d}
+    bad = {m: sorted(d) for m in core for d in [{x for x in graph[m] if G.room(x) in rooms}] if d}
     assert bad == {}
 
 

@@ -14,9 +14,10 @@ versions, date) and ``rows`` (:class:`~reach_jax.bench.timing.Row`):
   MuJoCo on the same model;
 * :mod:`~reach_jax.bench.tune`: gradient gain tuning;
 * :mod:`~reach_jax.bench.energy`: the energy objective (§2.3);
-* :mod:`~reach_jax.bench.floor`: flop and byte counts of one solve and the
-  device's measured ceilings, for the floor a figure is held against;
-* :mod:`~reach_jax.bench.suite`: ``bench all`` and the scaling plot.
+* :mod:`~reach_jax.bench.opcount`: flop and byte counts of one solve, read from its jaxpr;
+* :mod:`~reach_jax.bench.floor`: the device's measured ceilings, and the floor a figure is held against;
+* :mod:`~reach_jax.bench.suite`: ``bench all`` and the checks on its figures (the scaling plot is
+  :func:`reach_jax.plotting.plot_scaling`).
 
 How a figure is taken is in :mod:`~reach_jax.bench.timing`.
 """

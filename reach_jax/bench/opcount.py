@@ -21,7 +21,7 @@ Counting conventions (per element of the output unless said otherwise):
 * ``other``: comparisons, logical and bit ops, ``select_n``, ``is_finite``,
   ``reduce_and``/``reduce_or``, ``sort`` (elements · ⌈log₂ n⌉): work that is
   not floating-point arithmetic, counted apart and left out of the compute
-  floor unless asked (:func:`floor` ``include_other``).
+  floor unless asked (:func:`reach_jax.bench.floor.floor` ``include_other``).
 * Data movement costs nothing here: reshapes, broadcasts, slices, gathers,
   concatenations, ``convert_element_type``, ``stop_gradient``.
 * Sub-programs are counted where they run: ``jit``/``pjit``, ``closed_call``,

@@ -1,4 +1,4 @@
-"""``reach-jax bench all``: every benchmark in one run, the checks on its figures, and the scaling plot.
+"""``reach-jax bench all``: every benchmark in one run and the checks on its figures.
 
 :data:`QUICK` holds the CI sizes of each benchmark (``--quick``): small
 batches, short horizons, one repeat. Those figures are not meant to be quoted;
