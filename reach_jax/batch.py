@@ -193,10 +193,8 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
         return [jnp.asarray(a[idx]) for a in host]
 
     def first(ids, size, fresh):  # the first pass; ``fresh``: the program without a retry state
-        x = lanes(_padded(ids, size))
-        state = [None, None] if fresh else [x[1], jnp.zeros(size, mm.dtype)]
-        out = sharding.call(_select_state_batch, x + state, static, devices)
-        return jax.tree_util.tree_map(lambda v: np.asarray(v)[: ids.size], out)
+        state = (None, None) if fresh else (jnp.asarray(host[1][_padded(ids, size)]), jnp.zeros(size, mm.dtype))
+        return _on_lanes(_select_state_batch, host, ids, size, static, devices, state)
 
     if n <= _FALLBACK_CHUNK:
         chunk = _bucket(n)
@@ -378,6 +376,14 @@ def _bucket(n: int) -> int:
     return max(_MIN_BUCKET, 1 << (int(n) - 1).bit_length())
 
 
+def _on_lanes(program, host, ids: np.ndarray, size: int, static, devices, extra=()):
+    """``program`` on the lanes ``ids`` of the host arrays ``host``, padded to ``size`` lanes (one compiled
+    shape), with ``extra`` arguments after them; its result cut back to ``ids`` as NumPy."""
+    x = [jnp.asarray(a[_padded(ids, size)]) for a in host] + list(extra)
+    out = sharding.call(program, x, static, devices)
+    return jax.tree_util.tree_map(lambda v: np.asarray(v)[: ids.size], out)
+
+
 def _padded(ids: np.ndarray, size: int) -> np.ndarray:
     """Lane indices ``ids`` padded to ``size`` with copies of the first (the padding lanes are cut off after)."""
     return np.concatenate([ids, np.full(size - ids.size, ids[0])])
@@ -469,9 +475,7 @@ def select_postures(
     with progress_bar(n, "selecting postures") as bar:
         for s in range(0, n, _PROGRESS_CHUNK):
             ids = np.arange(s, min(s + _PROGRESS_CHUNK, n))
-            out = sharding.call(select_batch, [jnp.asarray(a[_padded(ids, _PROGRESS_CHUNK)]) for a in host], static,
-                                devices)  # fmt: skip
-            parts.append(jax.tree_util.tree_map(lambda v, k=ids.size: np.asarray(v)[:k], out))
+            parts.append(_on_lanes(select_batch, host, ids, _PROGRESS_CHUNK, static, devices))
             bar.advance(ids.size)
     return jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs)), *parts)
 
