@@ -145,9 +145,8 @@ def _refine_on_host(sol: PostureSolution, args, robot, hand, mode, options, ik_o
     outs = []
     for s in range(0, ids.size, _FALLBACK_CHUNK):
         part = ids[s : s + _FALLBACK_CHUNK]
-        idx = _padded(part, min(_FALLBACK_CHUNK, _bucket(part.size)))
-        out = _refine_batch(*[jnp.asarray(a[idx]) for a in host], robot, hand, options, ik_options, mm_rtol)
-        outs.append(jax.tree_util.tree_map(lambda v, k=part.size: np.asarray(v)[:k], out))
+        size = min(_FALLBACK_CHUNK, _bucket(part.size))
+        outs.append(_on_lanes(_refine_batch, host, part, size, (robot, hand, options, ik_options, mm_rtol), None))
     out = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
     part_sol = jax.tree_util.tree_map(lambda v: None if v is None else jnp.asarray(np.asarray(v)[ids]), sol)
     a = [jnp.asarray(np.asarray(x)[ids]) for x in (args[0], args[3], args[4])]
@@ -356,8 +355,7 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
     kkt = out.kkt
     for s in range(0, redo.size, chunk):
         ids = redo[s : s + chunk]
-        alt = solve_pelvis_batch(*[jnp.asarray(a[_padded(ids, chunk)]) for a in host], robot, hand, other)
-        alt = jax.tree_util.tree_map(lambda x, k=ids.size: np.asarray(x)[:k], alt)
+        alt = _on_lanes(solve_pelvis_batch, host, ids, chunk, (robot, hand, other), None)
         take = np.asarray(combine_starts(status[ids], kkt[ids], alt.status, alt.kkt))
         for name in ("theta", "lam", "l0", "status", "iterations", "kkt"):
             getattr(out, name)[ids[take]] = getattr(alt, name)[take]

@@ -37,7 +37,7 @@ def pole_design(wn, *, zeta=0.7, obs_factor=3.0, zeta_obs=0.7, kp=0.0, ki=0.0, u
     damped" poles); the observer's pair is ``obs_factor`` times faster at ``zeta_obs``; ``kp`` (m/m) and
     ``ki`` (m/(m·s)) are the PI ZMP gains, ``u_max`` (m) the bound on the COM shift. Every field (2,).
     """
-    wn = np.broadcast_to(np.asarray(wn, float), (2,))
+    wn = np.asarray(wn, float)
     return DesignParams(
         wn=_two(wn), zeta=_two(zeta), wn_obs=_two(obs_factor * wn), zeta_obs=_two(zeta_obs), kp=_two(kp),
         ki=_two(ki), u_max=_two(u_max),
