@@ -24,7 +24,7 @@ from reach_jax.arm import ArmIKOptions, resolve_method
 from reach_jax.errors import InvalidParameterError, ShapeError, UnknownNameError
 from reach_jax.kinematics import shoulder_position
 from reach_jax.refine import MODES as REFINE_MODES
-from reach_jax.refine import RefineOptions, refine_best
+from reach_jax.refine import RefineOptions, refine_best, resolve_mode
 from reach_jax.robot import HANDS, Hand, HumanoidModel, check_hand, drc_hubo
 from reach_jax.selection import (
     MM_RTOL,
@@ -91,6 +91,7 @@ def select_batch(
 
     args = (targets, mm_des, orientation, theta0, weights)
     sol = jax.vmap(one)(*args, payload)
+    refine = resolve_mode(refine, robot.arm)  # here the robot is traced: "auto" is "off" (select_postures decides it)
     if refine != "off":  # in every lane: the program that runs on accelerators and under a user's jit
         out = _refine_lanes(*args, sol.theta, sol.q_arm, robot, hand, refine_options, ik_options, mm_rtol)
         sol = _take_refined(sol, out, args[0], args[3], args[4], robot, hand, refine)
@@ -403,7 +404,7 @@ def select_postures(
     devices: Devices = None,
     invalid: str = "nan",
     reach: str = "band",
-    refine: str = "off",
+    refine: str = "auto",
     refine_options: RefineOptions | None = None,
     progress: bool = False,
 ) -> PostureSolution:
@@ -427,8 +428,10 @@ def select_postures(
             (:func:`select_posture`).
         ik_options: the arm stage (:class:`~reach_jax.arm.ArmIKOptions`); its method "auto" is decided here
             for ``robot``'s arm: the closed form on an S-R-S arm (DRC-Hubo's), else the iterative IK.
-        refine: beyond the paper, the joint refinement of pelvis and arm (:mod:`reach_jax.refine`): "off"
-            (default: the two stages alone), "failed" (the lanes the two stages leave without a valid answer,
+        refine: beyond the paper, the joint refinement of pelvis and arm (:mod:`reach_jax.refine`): "auto"
+            (default: "off" on an S-R-S arm such as DRC-Hubo's, "failed" on any other, where the reach table
+            depends on the direction from the shoulder; :func:`~reach_jax.refine.resolve_mode`), "off" (the
+            two stages alone), "failed" (the lanes the two stages leave without a valid answer,
             but a finite input), or "all" (every lane; the refined posture is kept where it is valid and the
             two stages failed or it is lower). A kept lane has status ``REFINED``. On the CPU only the
             lanes refined run it; on an accelerator or under a user's jit every lane does. Displacement
@@ -447,11 +450,15 @@ def select_postures(
     if refine not in REFINE_MODES:
         raise UnknownNameError(f"refine: {refine!r} is not one of {REFINE_MODES}")
     if refine != "off" and options is not None and options.objective != "displacement":
-        raise InvalidParameterError(f"refine={refine!r} needs the displacement objective, not {options.objective!r}")
+        if refine != "auto":
+            msg = f"refine={refine!r} needs the displacement objective, not {options.objective!r}"
+            raise InvalidParameterError(msg)
+        refine = "off"  # the refinement minimises the displacement only: "auto" leaves other objectives alone
+    base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
+    refine = resolve_mode(refine, base.arm)
     # unused when off: the default, so that the compiled program is keyed by what it runs
     refine_options = RefineOptions() if refine == "off" or refine_options is None else refine_options
     sharding.resolve_devices(devices)
-    base = robot if robot is not None else drc_hubo()  # tables are keyed by the robot as given, before the cast
     robot, t, n, th0, w, dtype = _common(targets, theta0, weights, base, mm_des)
     table = table if table is not None else reach_table(base, hand)
     table = (table if V.traced(base) else table.check(base, hand)).astype(dtype)

@@ -107,9 +107,10 @@ def _posture_args(s: argparse.ArgumentParser) -> None:
     s.add_argument("--reach", choices=("band", "paper"), default="band",
                    help="shoulder distance: anywhere in the table's band of distances with enough manipulability "
                         "(default; standing still where standing reaches), or the paper's far end")  # fmt: skip
-    s.add_argument("--refine", choices=("off", "failed", "all"), default="off",
-                   help="joint refinement of pelvis and arm (beyond the paper): none (default), for the targets the "
-                        "two stages leave without a posture, or for every target")  # fmt: skip
+    s.add_argument("--refine", choices=("auto", "off", "failed", "all"), default="auto",
+                   help="joint refinement of pelvis and arm (beyond the paper): decided per arm (default: none on "
+                        "an S-R-S arm like DRC-Hubo's), none, for the targets the two stages leave without a "
+                        "posture, or for every target")  # fmt: skip
     s.add_argument("--table", type=pathlib.Path, help="reach table .npz (default: cached, built on first use)")
     s.add_argument("--json", action="store_true", help="print JSON")
     s.add_argument("--float64", action="store_true", help="solve in float64")
@@ -172,7 +173,7 @@ def _options(args):
         raise CLIError(f"--payload must be a finite mass ≥ 0 kg, got {args.payload:g}")
     if not np.isfinite(args.energy_weight) or args.energy_weight < 0:
         raise CLIError(f"--energy-weight must be a finite number ≥ 0, got {args.energy_weight:g}")
-    if args.refine != "off" and args.objective != "displacement":
+    if args.refine not in ("auto", "off") and args.objective != "displacement":
         raise CLIError(f"--refine {args.refine} needs --objective displacement, not {args.objective}")
     if args.objective == "displacement" and args.payload:
         note("--payload only changes the posture with --objective energy or weighted")

@@ -41,9 +41,27 @@ from reach_jax.manipulability import log_manipulability_reg, manipulability_from
 from reach_jax.robot import Hand, HumanoidModel
 from reach_jax.validate import in_range
 
-MODES = ("off", "failed", "all")
-"""``select_postures(refine=...)``: no refinement; refine the lanes the two stages leave without a valid
-answer; refine every lane and keep the lower valid answer."""
+MODES = ("auto", "off", "failed", "all")
+"""``select_postures(refine=...)``: "auto" (decided per arm by :func:`resolve_mode`); no refinement; refine
+the lanes the two stages leave without a valid answer; refine every lane and keep the lower valid answer."""
+
+
+def resolve_mode(mode: str, arm) -> str:
+    """``mode`` with "auto" decided for ``arm``: "off" on an S-R-S arm, "failed" on any other.
+
+    The reach table (eq. 2.3) stores one best manipulability per distance and orientation, taken for a hand
+    straight below the shoulder. With a spherical shoulder (S-R-S) the other directions give the same
+    value, so the two stages are the whole method (DRC-Hubo: recall 99 % at mm_des 0.04, 100 % at 0.02).
+    Without one (the Menagerie G1 and Apollo), other directions differ by tens of per cent, and the two
+    stages alone missed 20-33 % of the postures an independent optimiser finds; the refinement of the
+    missed lanes recovers them (benchmarks/RESULTS.md). Where the arm's numbers are traced (a robot passed
+    as a traced argument of a user's ``jax.jit``) "auto" stays "off".
+    """
+    if mode != "auto":
+        return mode
+    from reach_jax.swivel import structure_of
+
+    return "failed" if structure_of(arm) is False else "off"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -42,7 +42,8 @@ def test_humanoid_recall_and_precision(name):
     feas = orc.feasible
     assert feas.sum() >= 0.5 * len(T)  # the box is mostly reachable: the recall below has teeth
     lines, recall = [], {}
-    for mode in ("off", "failed"):
+    assert rj.refine.resolve_mode("auto", robot.arm) == "failed"  # no spherical shoulder: the default refines
+    for mode in ("off", "auto"):
         sol = rj.select_postures(T, mm_des, robot, table=table, refine=mode)  # float64 (x64 is on in the tests)
         ok = np.asarray(sol.ok)
         chk = O.check_postures(np.asarray(sol.theta)[ok], np.asarray(sol.q_arm)[ok], T[ok], mm_des * (1 - MM_RTOL),
@@ -55,4 +56,4 @@ def test_humanoid_recall_and_precision(name):
         lines.append(f"{name} refine={mode}: recall {recall[mode]:.3f} ({np.sum(ok & feas)}/{feas.sum()}), "
                      f"misses {dict(miss)}, valid where the oracle found none {np.sum(ok & ~feas)}")  # fmt: skip
     print("\n" + "\n".join(lines))
-    assert recall["failed"] >= 0.95, lines
+    assert recall["auto"] >= 0.99, lines  # goal 1 of issue 18, for the default

@@ -53,6 +53,28 @@ def test_refine_bad_input_raises():
             RF.RefineOptions(**bad)
 
 
+def test_auto_refines_where_the_shoulder_is_not_spherical(robot):
+    """``refine="auto"`` (the default) is "off" on DRC-Hubo's S-R-S arm and "failed" on an arm whose shoulder
+    axes do not intersect (DRC-Hubo's arm with a 3 cm offset between joints 1 and 2, checked by the
+    S-R-S test of :mod:`reach_jax.swivel`); a traced arm leaves it "off"."""
+    import dataclasses
+
+    from reach_jax.swivel import is_srs
+
+    assert RF.resolve_mode("auto", robot.arm) == "off"
+    off = np.array(robot.arm.offsets, np.float64)  # (7, 3) joint-to-joint offsets
+    off[1, 1] += 0.03
+    bent = dataclasses.replace(robot.arm, offsets=jnp.asarray(off))
+    assert not is_srs(bent)
+    assert RF.resolve_mode("auto", bent) == "failed"
+    for mode in ("off", "failed", "all"):
+        assert RF.resolve_mode(mode, bent) == mode
+    assert jax.jit(lambda a: jnp.int32(RF.resolve_mode("auto", a) == "off"))(robot.arm) == 1
+    # the energy objective is not refined: "auto" leaves it alone where an explicit mode raises
+    sol = rj.select_postures([[0.4, -0.3, 1.0]], 0.04, robot, options=rj.SolverOptions(objective="energy"))
+    assert np.asarray(sol.status).shape == (1,)
+
+
 @pytest.mark.slow
 def test_refine_under_a_users_jit_matches_the_eager_call(robot):
     """The in-lane program (every lane refined) gives the eager call's answers (refined lanes compacted there);
