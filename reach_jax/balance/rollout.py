@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax import sharding
+from reach_jax import _mjx, sharding
 from reach_jax.balance.controller import ControllerGains, ControllerState, controller_step, validate_gains
 from reach_jax.balance.model import BalanceSim, import_mjx
 from reach_jax.balance.plant import StateSpace, discretize, state_space
@@ -139,7 +139,7 @@ def rollout_one(
     return traj
 
 
-@functools.partial(jax.jit, static_argnames=("sim", "n_ticks", "decimation"))
+@functools.partial(_mjx.jit, static_argnames=("sim", "n_ticks", "decimation"))
 def _rollout_batch(sim, mx, controller, scenarios, n_ticks, decimation):
     return jax.vmap(lambda s: rollout_one(sim, mx, controller, s, n_ticks, decimation))(scenarios)
 

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax import _mjx
 from reach_jax.balance.model import BalanceSim
 from reach_jax.balance.rollout import initial_data, physics_step
 from reach_jax.balance.zmp import zmp_of_data
@@ -130,7 +131,7 @@ def fit_transfer_function(w: jax.Array, H: jax.Array, n_iter: int = 8):
     return num, den, misfit
 
 
-@functools.partial(jax.jit, static_argnames=("sim",))
+@functools.partial(_mjx.jit, static_argnames=("sim",))
 def _sweep_both(sim, mx, u):
     return jax.vmap(lambda uu: sweep_response(sim, mx, uu))(u)
 

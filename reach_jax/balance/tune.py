@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from reach_jax import _mjx
 from reach_jax._progress import progress_bar
 from reach_jax.balance.controller import ControllerGains, DesignParams, design_gains
 from reach_jax.balance.design import lqr_integral
@@ -218,7 +219,7 @@ def _value_and_grad_fwd(theta, sim, mx, scenarios, n_ticks, decimation, u_max, w
     return v, g
 
 
-_value_and_grad = jax.jit(_value_and_grad_fwd, static_argnames=("sim", "n_ticks", "decimation", "weights"))
+_value_and_grad = _mjx.jit(_value_and_grad_fwd, static_argnames=("sim", "n_ticks", "decimation", "weights"))
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -168,6 +168,7 @@ def window_trace(sim: RemovalSim, mx, ctrl: BalanceController, keys_qpos, keys_f
 
 @functools.cache
 def batched_rollout(sim: RemovalSim):
-    return jax.jit(
+    """The jitted rollout of a batch of lanes (``_mjx.jit``: no LAPACK hang on a small CPU)."""
+    return _mjx.jit(
         jax.vmap(lambda mx, c, k, ff, xy, mass: rollout_one(sim, mx, c, k, ff, xy, mass), (None, None, 0, 0, 0, 0))
     )

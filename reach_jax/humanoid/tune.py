@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from reach_jax import _mjx
 from reach_jax.balance.controller import DesignParams
 from reach_jax.balance.tune import TUNED, TuneResult, descend, design_to_params, params_to_design
 from reach_jax.errors import InvalidParameterError
@@ -66,7 +67,7 @@ def _value_and_grad(sim, w: WindowLoss):
         g, v = jax.jacfwd(lambda th: (f(th), f(th)), has_aux=True)(theta)
         return v, g
 
-    return jax.jit(vg)
+    return _mjx.jit(vg)
 
 
 def tune(
