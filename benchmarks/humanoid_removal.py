@@ -32,7 +32,7 @@ def main(argv=None) -> dict:
     p.add_argument("--save")
     args = p.parse_args(argv)
 
-    from reach_jax import humanoid
+    from reach_jax import Status, humanoid
     from reach_jax.bench.timing import environment
     from reach_jax.humanoid import removal
     from reach_jax.humanoid import sequence as hseq
@@ -67,7 +67,24 @@ def main(argv=None) -> dict:
         tr = jax.tree.map(np.asarray, trace)
         res = removal.summarize(sim, at, tr, keys)
         ok = res.success
+        why = removal.failure_class(res)
         return {
+            "failures": {k: int(np.sum(why == k)) for k in removal.FAILURES if k != "ok" and np.any(why == k)},
+            "failures_by_mass": {
+                f"{m:g}": {
+                    k: int(np.sum((why == k) & (masses == m)))
+                    for k in removal.FAILURES[1:]
+                    if np.any((why == k) & (masses == m))
+                }
+                for m in args.masses
+            },  # fmt: skip
+            "lanes": {
+                "at": at.tolist(),
+                "mass": masses.tolist(),
+                "class": why.tolist(),
+                "peak_zmp_margin_m": np.round(res.peak_zmp_margin, 4).tolist(),
+                "keys_valid": Status.is_ok(keys.status).sum(1).tolist(),
+            },  # fmt: skip
             "compile_s": t_compile,
             "run_s_median": float(np.median(runs)),
             "run_s": runs,
@@ -92,7 +109,7 @@ def main(argv=None) -> dict:
         "steps_per_lane": sim.n_steps,
         "sim_seconds": sim.options.duration,
         "key_postures_s": t_keys,
-        "key_posture_status_ok": float(np.mean(np.isin(keys.status, (0, 1)))),
+        "key_posture_status_ok": float(np.mean(Status.is_ok(keys.status))),  # REFINED counts
         "identified": [dataclasses.asdict(f) for f in sim.fits],
         "controllers": {},
         "environment": environment(),

@@ -129,3 +129,49 @@ def test_remove_obstacles_bad_inputs(sim):
         removal.remove_obstacles(sim.rig.robot, [[0.3, -0.1, 0.0]], sim=sim)
     with pytest.raises(rj.InvalidParameterError):
         removal.remove_obstacles(sim.rig.robot, [[0.3, -0.1]], [-1.0], sim=sim)
+
+
+def test_the_batched_rollout_factors_without_lapack_on_the_cpu(sim):
+    """The 64-lane rollout once hung on the 2-core CPU in jaxlib's batched LAPACK Cholesky (tests/test_mjx_jit.py
+    has the mechanism): its lowered program, at 64 lanes, has no LAPACK call left (no Cholesky, no
+    triangular solve)."""
+    import jax
+
+    from reach_jax.humanoid import removal
+    from reach_jax.humanoid import sequence as hseq
+    from reach_jax.humanoid import sim as hsim
+
+    if jax.default_backend() != "cpu":
+        pytest.skip("the inline Cholesky is for the CPU")
+    n, dt = 64, hsim.sim_dtype()
+    spec = lambda *shape: jax.ShapeDtypeStruct(shape, dt)  # noqa: E731
+    ctrl = removal.named_controller(sim, "paper")
+    lowered = hseq.batched_rollout(sim).lower(
+        hsim.mjx_model(sim), ctrl, spec(n, 7, sim.rig.qpos_home.size), spec(n, 7, sim.m.nu), spec(n, 2), spec(n)
+    )
+    text = lowered.as_text()
+    assert "stablehlo.while" in text and "triangular_solve" in text  # the steps, with their inline solves
+    assert "lapack" not in text, "a LAPACK call is left: " + text[text.index("lapack") :][:120]
+
+
+def test_failure_classes_take_the_first_failed_check():
+    """Synthetic lanes, one per class, and one that fails two checks (it gets the earlier: fell before slip)."""
+    import types
+
+    from reach_jax.humanoid import removal
+
+    o = types.SimpleNamespace(foot_tol=0.01, lift=0.1)
+    ok = dict(success=True, diverged=False, fell=False, max_foot_lift=0.0, max_slip=0.0, lifted=0.1)
+    lanes = [
+        ok,
+        {**ok, "success": False, "diverged": True, "fell": True, "max_slip": np.nan, "lifted": np.nan},
+        {**ok, "success": False, "fell": True, "max_slip": 0.05},
+        {**ok, "success": False, "max_foot_lift": 0.02},
+        {**ok, "success": False, "max_slip": 0.011},
+        {**ok, "success": False, "lifted": 0.01},
+        {**ok, "success": False},
+    ]
+    cols = {k: np.array([lane[k] for lane in lanes]) for k in ok}
+    res = removal.RemovalResult(box_final=None, peak_zmp_margin=None, keys=None, trace=None,
+                                sim=types.SimpleNamespace(options=o), **cols)  # fmt: skip
+    assert removal.failure_class(res).tolist() == list(removal.FAILURES)

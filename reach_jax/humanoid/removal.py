@@ -206,6 +206,27 @@ def summarize(sim: RemovalSim, at: np.ndarray, tr: RemovalTrace, keys: KeyPostur
     )
 
 
+FAILURES = ("ok", "diverged", "fell", "foot lifted", "foot slipped", "not lifted", "not moved aside")
+"""The classes of :func:`failure_class`, in the order they are tested (a lane gets the first that holds)."""
+
+
+def failure_class(res: RemovalResult) -> np.ndarray:
+    """(N,) the first reason each lane failed (one of :data:`FAILURES`; "ok" for a success). A lane that
+    passes every other check but failed is "not moved aside" (the box not out of the path)."""
+    tol = res.sim.options.foot_tol
+    checks = (  # in the order of FAILURES[1:-1]; NaN figures (a diverged lane) fail them
+        res.diverged,
+        res.fell,
+        ~(res.max_foot_lift <= tol),
+        ~(res.max_slip <= tol),
+        ~(res.lifted >= 0.5 * res.sim.options.lift),
+    )
+    out = np.where(res.success, FAILURES[0], FAILURES[-1]).astype(object)
+    for name, failed in reversed(list(zip(FAILURES[1:-1], checks, strict=True))):  # the first that holds wins
+        out[failed & ~res.success] = name
+    return out
+
+
 def diverged_lanes(tr: RemovalTrace) -> np.ndarray:
     """(N,) True where any float of a lane's trace (lanes on axis 0) is non-finite: the simulation blew up."""
     out = np.zeros(np.shape(tr.t)[0], bool)
