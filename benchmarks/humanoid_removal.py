@@ -25,6 +25,7 @@ def main(argv=None) -> dict:
     p.add_argument("--positions", type=int, default=16, help="box positions on a grid in front of the right hand")
     p.add_argument("--masses", type=float, nargs="+", default=[1.0, 3.0, 5.0])
     p.add_argument("--segment", type=float, default=1.5)
+    p.add_argument("--place", choices=("search", "fixed"), default="search", help="where the box is set down")
     p.add_argument("--controllers", nargs="+", default=["open-loop", "paper"])
     p.add_argument("--tune-steps", type=int, default=0, help="also tune the design by gradient and evaluate it")
     p.add_argument("--tune-lanes", type=int, default=8)
@@ -39,7 +40,7 @@ def main(argv=None) -> dict:
     from reach_jax.humanoid import sim as hsim
 
     robot = humanoid.PRESETS[args.robot]()
-    sim = hsim.make_sim(robot, options=hsim.RemovalOptions(segment=args.segment))
+    sim = hsim.make_sim(robot, options=hsim.RemovalOptions(segment=args.segment, place=args.place))
     k = int(np.ceil(np.sqrt(args.positions)))
     xs, ys = np.meshgrid(np.linspace(0.26, 0.34, k), np.linspace(-0.20, -0.10, k), indexing="ij")
     pos = np.stack([xs.ravel(), ys.ravel()], -1)[: args.positions]

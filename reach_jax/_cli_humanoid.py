@@ -30,6 +30,8 @@ def add_parsers(sub) -> None:
     r.add_argument("--mass", type=float, default=3.0, help="box mass (kg), default 3")
     r.add_argument("--hand", choices=("right", "left"), default="right", help="which arm (default right)")
     r.add_argument("--segment", type=float, default=1.5, help="seconds per motion segment (default 1.5)")
+    r.add_argument("--place", choices=("search", "fixed"), default="search",
+                   help="where the box is set down: chosen by the posture query (default) or 25 cm aside")  # fmt: skip
     r.add_argument("--controller", choices=CONTROLLERS, default="paper",
                    help="balance correction (default paper: the damping loop and PI of Fig. 10 on the "
                         "identified plant; open-loop: the key postures' feedforward only)")  # fmt: skip
@@ -112,7 +114,7 @@ def remove_cmd(args) -> int:
     if not (np.isfinite(args.mass) and args.mass > 0 and np.isfinite(args.segment) and args.segment > 0):
         raise ReachJaxError(f"--mass ({args.mass:g} kg) and --segment ({args.segment:g} s) must be > 0")
     robot = _robot(args.robot)
-    opts = dataclasses.replace(hsim.RemovalOptions(), segment=args.segment)
+    opts = dataclasses.replace(hsim.RemovalOptions(), segment=args.segment, place=args.place)
     sim = hsim.make_sim(robot, args.hand, opts)
     balance = removal.named_controller(sim, args.controller)
     res = removal.remove_obstacles(robot, [args.at], [args.mass], args.hand, opts, sim=sim, balance=balance)
@@ -122,6 +124,8 @@ def remove_cmd(args) -> int:
         "mass_kg": args.mass,
         "controller": args.controller,
         "success": bool(res.success[0]),
+        "outcome": str(removal.failure_class(res)[0]),
+        "place": args.place,
         "fell": bool(res.fell[0]),
         "diverged": bool(res.diverged[0]),
         "box_final_m": [float(x) for x in res.box_final[0]],

@@ -65,7 +65,8 @@ def test_remove_obstacle_json_is_strict_json(capsys, monkeypatch):
     res = SimpleNamespace(success=np.array([False]), fell=np.array([True]), diverged=np.array([True]),
                           box_final=np.array([[0.3, -0.1, nan]]), lifted=np.array([nan]),
                           peak_zmp_margin=np.array([nan]), max_foot_lift=np.array([nan]), max_slip=np.array([nan]),
-                          keys=SimpleNamespace(status=np.array([[0, 0, 1, 1, 0, 0]])))  # fmt: skip
+                          keys=SimpleNamespace(status=np.array([[0, 0, 1, 1, 0, 0]])),
+                          sim=SimpleNamespace(options=SimpleNamespace(foot_tol=0.01, lift=0.12)))  # fmt: skip
     monkeypatch.setattr(hsim, "make_sim", lambda *a, **k: None)
     monkeypatch.setattr(removal, "named_controller", lambda *a, **k: None)
     monkeypatch.setattr(removal, "remove_obstacles", lambda *a, **k: res)
@@ -73,6 +74,6 @@ def test_remove_obstacle_json_is_strict_json(capsys, monkeypatch):
     out = capsys.readouterr().out
     doc = json.loads(out)  # the whole of stdout, nothing before or after it
     assert rc == 1
-    assert doc["diverged"] is True and doc["success"] is False
+    assert doc["diverged"] is True and doc["success"] is False and doc["outcome"] == "diverged"
     assert doc["box_lifted_m"] is None and doc["box_final_m"][2] is None
     assert doc["key_status"] == [0, 0, 1, 1, 0, 0]

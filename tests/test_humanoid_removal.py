@@ -175,3 +175,32 @@ def test_failure_classes_take_the_first_failed_check():
     res = removal.RemovalResult(box_final=None, peak_zmp_margin=None, keys=None, trace=None,
                                 sim=types.SimpleNamespace(options=o), **cols)  # fmt: skip
     assert removal.failure_class(res).tolist() == list(removal.FAILURES)
+
+
+def test_searched_place_clears_the_path_with_at_least_the_fixed_places_valid_keys(sim):
+    """``RemovalOptions(place="search")``: each chosen set-down spot puts the box's inner edge clear of the feet
+    (checked from the support polygon here), and keys 4-6 there have at least as many valid postures (a fresh
+    query) as at the fixed spot ``aside`` to the right."""
+    import dataclasses
+
+    from reach_jax.humanoid import keys as hkeys
+
+    grip = np.array([[0.26, -0.167, 0.1], [0.29, -0.13, 0.1], [0.34, -0.20, 0.1]])
+    table = rj.reach_table(sim.rig.robot, sim.hand, progress=False)
+    mm_des = 0.7 * float(np.max(np.asarray(table.mm)))
+    stance = hkeys.stance_limited(sim.rig.robot, sim.options.crouch)
+    table = dataclasses.replace(table, robot_key=stance.fingerprint())
+    place = hkeys.choose_place(sim, grip, stance, table, mm_des)
+    feet_half = np.max(np.abs(sim.rig.support[:, 1] - sim.rig.origin[1]))
+    edge = np.abs(grip[:, 1] + place[:, 1]) - sim.scene.box_half[1]
+    assert np.all(edge >= feet_half + hkeys.PLACE_CLEARANCE - 1e-9), place
+    fixed = np.tile([0.0, -sim.options.aside], (len(grip), 1))
+
+    def valid_keys(p):
+        tg = hkeys.key_targets(sim, grip, p)[:, 3:].reshape(-1, 3)
+        sol = rj.select_postures(tg, mm_des, stance, sim.hand, table=table, reach="paper", refine="off")
+        return np.asarray(sol.ok).reshape(len(grip), 3).sum(1)
+
+    assert np.all(valid_keys(place) >= valid_keys(fixed)), (place, valid_keys(place), valid_keys(fixed))
+    with pytest.raises(rj.UnknownNameError, match="place"):
+        dataclasses.replace(sim.options, place="anywhere")

@@ -21,17 +21,69 @@ from reach_jax.linalg import full_precision
 from reach_jax.robot import HumanoidModel
 
 
-def key_targets(sim: RemovalSim, grip: np.ndarray) -> np.ndarray:
-    """(N, 6, 3) hand targets of keys 1–6 for (N, 3) grip points (posture frame, m)."""
+def key_targets(sim: RemovalSim, grip: np.ndarray, place: np.ndarray | None = None) -> np.ndarray:
+    """(N, 6, 3) hand targets of keys 1–6 for (N, 3) grip points (posture frame, m); ``place`` (N, 2): where
+    the box is set down, as a floor offset from the grip (m); default ``options.aside`` to the hand's side."""
     o = sim.options
-    side = -1.0 if sim.hand == "right" else 1.0
     up = np.array([0.0, 0.0, 1.0])
+    grip = np.asarray(grip, np.float64)
+    if place is None:
+        place = np.broadcast_to(np.array([0.0, _side(sim) * o.aside]), (grip.shape[0], 2))
+    shift = np.concatenate([np.asarray(place, np.float64), np.zeros((grip.shape[0], 1))], axis=1)
     k1 = grip + 0.10 * up
     k3 = grip + o.lift * up
-    k4 = k3 + np.array([0.0, side * o.aside, 0.0])
+    k4 = k3 + shift
     k5 = k4 - o.lift * up
     k6 = k5 + 0.10 * up
     return np.stack([k1, grip, k3, k4, k5, k6], axis=1)
+
+
+def _side(sim: RemovalSim) -> float:
+    return -1.0 if sim.hand == "right" else 1.0
+
+
+PLACE_FORWARD = (-0.06, -0.03, 0.0, 0.03, 0.06)
+PLACE_ASIDE = (0.17, 0.21, 0.25, 0.29)
+"""The set-down offsets :func:`choose_place` searches (m, forward and to the hand's side of the grip)."""
+PLACE_CLEARANCE = 0.08
+"""How far (m) a candidate's box edge must clear the feet's lateral extent. The box ends short of the hand's
+set-down point: on four G1 boxes set down 0.17-0.21 m aside it stopped 5-9 cm short (the grasp spring, the
+arm's sag, the release), and with 1 cm of clearance a quarter of the boxes so placed ended in the path."""
+
+
+def place_candidates(sim: RemovalSim, grip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(C, 2) set-down offsets and (N, C) whether each puts the box out of the robot's path (the box's inner
+    edge clear of the feet's lateral extent by :data:`PLACE_CLEARANCE`) and far enough from where it was
+    (half ``aside``)."""
+    o, side = sim.options, _side(sim)
+    off = np.array([(dx, side * dy) for dy in PLACE_ASIDE for dx in PLACE_FORWARD])
+    path_half = float(np.max(np.abs(sim.rig.support[:, 1] - sim.rig.origin[1])))
+    y_end = np.asarray(grip)[:, 1:2] + off[None, :, 1]
+    out = np.abs(y_end) - sim.scene.box_half[1] >= path_half + PLACE_CLEARANCE
+    far = np.linalg.norm(off, axis=1)[None, :] > 0.5 * o.aside
+    return off, out & far
+
+
+def choose_place(sim: RemovalSim, grip: np.ndarray, stance: HumanoidModel, table, mm_des: float) -> np.ndarray:
+    """(N, 2) set-down offsets, chosen by the posture query itself: among :func:`place_candidates`, the one
+    whose carry, set-down and rise keys (4–6) all have a valid posture with the least summed pelvis
+    displacement (two stages, batched over every lane and candidate); where none has all three, the most
+    valid keys, ties to the fixed ``options.aside`` to the hand's side."""
+    import reach_jax as rj
+
+    grip = np.asarray(grip, np.float64)
+    n = grip.shape[0]
+    off, allowed = place_candidates(sim, grip)
+    c = off.shape[0]
+    place = np.broadcast_to(off[None], (n, c, 2)).reshape(-1, 2)
+    tg = key_targets(sim, np.repeat(grip, c, axis=0), place)[:, 3:].reshape(-1, 3)
+    sol = rj.select_postures(tg.astype(np.float32), mm_des, stance, sim.hand, table=table, reach="paper",
+                             refine="off")  # fmt: skip
+    ok = np.asarray(sol.ok).reshape(n, c, 3)
+    disp = np.where(ok, np.sum(np.nan_to_num(np.asarray(sol.theta, np.float64)) ** 2, axis=-1).reshape(n, c, 3), 0.0)
+    fixed = np.all(np.isclose(off, [0.0, _side(sim) * sim.options.aside]), axis=1)
+    score = np.where(allowed, 10.0 * ok.sum(-1) - disp.sum(-1) + 0.5 * fixed[None], -np.inf)
+    return off[np.argmax(score, axis=1)]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,10 +116,11 @@ def key_postures(sim: RemovalSim, grip, box_mass=0.0, table=None, progress: bool
     robot = sim.rig.robot
     table = table if table is not None else rj.reach_table(robot, sim.hand, progress=progress)
     mm_des = sim.options.mm_des or 0.7 * float(np.max(np.asarray(table.mm)))
-    tg = key_targets(sim, grip).reshape(-1, 3).astype(np.float32)
     table.check(robot, sim.hand)
     stance = stance_limited(robot, sim.options.crouch)
     table = dataclasses.replace(table, robot_key=stance.fingerprint())  # the same arm, so the same table
+    place = choose_place(sim, grip, stance, table, mm_des) if sim.options.place == "search" else None
+    tg = key_targets(sim, grip, place).reshape(-1, 3).astype(np.float32)
     # the paper's distance and non-valid keys posed too: the removal sequence as tuned (issue 20 revisits both);
     # keys the two stages miss are refined jointly. On the 16-position grid of benchmarks/humanoid_removal.py:
     # 41 of 96 keys valid without, 63 with, of the 66 the independent full-posture optimiser solves
