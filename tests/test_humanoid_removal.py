@@ -202,5 +202,8 @@ def test_searched_place_clears_the_path_with_at_least_the_fixed_places_valid_key
         return np.asarray(sol.ok).reshape(len(grip), 3).sum(1)
 
     assert np.all(valid_keys(place) >= valid_keys(fixed)), (place, valid_keys(place), valid_keys(fixed))
+    left = np.array([[0.30, 0.20, 0.1]])  # left of the robot: no offset to the right clears the path
+    assert not hkeys.place_candidates(sim, left)[1].any()
+    np.testing.assert_allclose(hkeys.choose_place(sim, left, stance, table, mm_des), [[0.0, -sim.options.aside]])
     with pytest.raises(rj.UnknownNameError, match="place"):
         dataclasses.replace(sim.options, place="anywhere")

@@ -212,7 +212,8 @@ def rollout(
 
     def batch(part):
         run = lambda s, mx, c: _rollout_batch(sim, mx, c, s, n_ticks, decimation)  # noqa: E731
-        return sharding.call(run, [part], [sim.mjx_model, controller], devices)
+        with _mjx.inline_lapack():  # also when sharding.call wraps it in a jit of its own (devices=)
+            return sharding.call(run, [part], [sim.mjx_model, controller], devices)
 
     if chunk is None or n <= chunk:
         traj = batch(scenarios)

@@ -68,7 +68,7 @@ def choose_place(sim: RemovalSim, grip: np.ndarray, stance: HumanoidModel, table
     """(N, 2) set-down offsets, chosen by the posture query itself: among :func:`place_candidates`, the one
     whose carry, set-down and rise keys (4–6) all have a valid posture with the least summed pelvis
     displacement (two stages, batched over every lane and candidate); where none has all three, the most
-    valid keys, ties to the fixed ``options.aside`` to the hand's side."""
+    valid keys, ties to the fixed ``options.aside`` to the hand's side (also where no offset clears the path)."""
     import reach_jax as rj
 
     grip = np.asarray(grip, np.float64)
@@ -81,9 +81,10 @@ def choose_place(sim: RemovalSim, grip: np.ndarray, stance: HumanoidModel, table
                              refine="off")  # fmt: skip
     ok = np.asarray(sol.ok).reshape(n, c, 3)
     disp = np.where(ok, np.sum(np.nan_to_num(np.asarray(sol.theta, np.float64)) ** 2, axis=-1).reshape(n, c, 3), 0.0)
-    fixed = np.all(np.isclose(off, [0.0, _side(sim) * sim.options.aside]), axis=1)
+    fixed_off = np.array([0.0, _side(sim) * sim.options.aside])
+    fixed = np.all(np.isclose(off, fixed_off), axis=1)
     score = np.where(allowed, 10.0 * ok.sum(-1) - disp.sum(-1) + 0.5 * fixed[None], -np.inf)
-    return off[np.argmax(score, axis=1)]
+    return np.where(allowed.any(1)[:, None], off[np.argmax(score, axis=1)], fixed_off)  # none clears: fixed
 
 
 @dataclasses.dataclass(frozen=True)
