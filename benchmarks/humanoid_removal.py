@@ -2,8 +2,8 @@
 
     python benchmarks/humanoid_removal.py --positions 16 --masses 1 3 5 --save benchmarks/results/x.json
 
-Times the batched MJX rollout apart from its compile (``lower().compile()``),
-with ``block_until_ready`` before each clock read; the key postures (posture
+Times the batched MJX rollout apart from its compile (``bench.timing.time_compiled``: ``lower().compile()``,
+one warm-up call, then ``--repeat`` runs, ``block_until_ready`` before each clock read); the key postures (posture
 selection + whole-body IK) are timed apart too.
 """
 
@@ -34,7 +34,7 @@ def main(argv=None) -> dict:
     args = p.parse_args(argv)
 
     from reach_jax import Status, humanoid
-    from reach_jax.bench.timing import environment
+    from reach_jax.bench.timing import environment, time_compiled
     from reach_jax.humanoid import removal
     from reach_jax.humanoid import sequence as hseq
     from reach_jax.humanoid import sim as hsim
@@ -57,14 +57,7 @@ def main(argv=None) -> dict:
 
     def run(c) -> dict:
         inputs = (hsim.mjx_model(sim), c, f32(keys.qpos), ff, f32(xy), f32(masses))
-        t0 = time.perf_counter()
-        compiled = fn.lower(*inputs).compile()
-        t_compile = time.perf_counter() - t0
-        runs = []
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            trace = jax.block_until_ready(compiled(*inputs))
-            runs.append(time.perf_counter() - t0)
+        t_compile, runs, trace = time_compiled(fn, inputs, args.repeat)
         tr = jax.tree.map(np.asarray, trace)
         res = removal.summarize(sim, at, tr, keys)
         ok = res.success
