@@ -25,7 +25,7 @@ def main(argv=None) -> dict:
     p.add_argument("--positions", type=int, default=16, help="box positions on a grid in front of the right hand")
     p.add_argument("--masses", type=float, nargs="+", default=[1.0, 3.0, 5.0])
     p.add_argument("--segment", type=float, default=1.5)
-    p.add_argument("--place", choices=("search", "fixed"), default="search", help="where the box is set down")
+    p.add_argument("--place", default="search", help="where the box is set down: search or fixed (RemovalOptions)")
     p.add_argument("--controllers", nargs="+", default=["open-loop", "paper"])
     p.add_argument("--tune-steps", type=int, default=0, help="also tune the design by gradient and evaluate it")
     p.add_argument("--tune-lanes", type=int, default=8)

@@ -12,6 +12,8 @@ from reach_jax.errors import ReachJaxError
 
 CONTROLLERS = ("open-loop", "pi", "damping", "paper")
 """``reach_jax.humanoid.removal.CONTROLLERS``, spelled out so that building the parser imports no JAX."""
+PLACES = ("search", "fixed")
+"""``reach_jax.humanoid.sim.PLACES``, spelled out for the same reason."""
 
 
 def add_parsers(sub) -> None:
@@ -30,7 +32,7 @@ def add_parsers(sub) -> None:
     r.add_argument("--mass", type=float, default=3.0, help="box mass (kg), default 3")
     r.add_argument("--hand", choices=("right", "left"), default="right", help="which arm (default right)")
     r.add_argument("--segment", type=float, default=1.5, help="seconds per motion segment (default 1.5)")
-    r.add_argument("--place", choices=("search", "fixed"), default="search",
+    r.add_argument("--place", choices=PLACES, default=PLACES[0],
                    help="where the box is set down: chosen by the posture query (default) or 25 cm aside")  # fmt: skip
     r.add_argument("--controller", choices=CONTROLLERS, default="paper",
                    help="balance correction (default paper: the damping loop and PI of Fig. 10 on the "

@@ -170,8 +170,10 @@ def test_balance_choices_match_the_library():
 def test_humanoid_controller_choices_match_the_library():
     from reach_jax import _cli_humanoid
     from reach_jax.humanoid import removal
+    from reach_jax.humanoid import sim as hsim
 
     assert _cli_humanoid.CONTROLLERS == removal.CONTROLLERS
+    assert _cli_humanoid.PLACES == hsim.PLACES
 
 
 @pytest.mark.parametrize(

@@ -21,6 +21,9 @@ from reach_jax.humanoid.rig import Rig, rig
 from reach_jax.humanoid.scene import SceneOptions, default_box_half, removal_model
 from reach_jax.robot import HumanoidModel
 
+PLACES = ("search", "fixed")
+"""The names of :attr:`RemovalOptions.place`, the default first."""
+
 
 @dataclasses.dataclass(frozen=True)
 class RemovalOptions:
@@ -30,9 +33,9 @@ class RemovalOptions:
         segment: seconds per motion segment between keys (7 segments + settle).
         settle: seconds standing before the reach.
         lift, aside: lift height and sideways carry (m).
-        place: where the box is set down: "search" (default: chosen per box by the posture query among
-            offsets that clear the path, :func:`~reach_jax.humanoid.keys.choose_place`; on the 64-lane CPU grid
-            81 % of the boxes were removed against 62 % with "fixed") or "fixed" (``aside`` to the hand's side).
+        place: where the box is set down (:data:`PLACES`): "search" (default: chosen per box by the posture
+            query among offsets that clear the path, :func:`~reach_jax.humanoid.keys.choose_place`; figures in
+            benchmarks/RESULTS.md) or "fixed" (``aside`` to the hand's side).
         grip_k, grip_c: grasp spring (N/m) and damper (N·s/m).
         mm_des: desired manipulability of the key postures (eq. 2.1); None: 70 % of the table's best.
         u_max: bound on the controller's COM shift (m).
@@ -57,10 +60,10 @@ class RemovalOptions:
     place: str = "search"
 
     def __post_init__(self):
-        if self.place not in ("fixed", "search"):
+        if self.place not in PLACES:
             from reach_jax.errors import UnknownNameError
 
-            raise UnknownNameError(f"RemovalOptions.place: {self.place!r} is not one of ('fixed', 'search')")
+            raise UnknownNameError(f"RemovalOptions.place: {self.place!r} is not one of {PLACES}")
         if self.crouch is not None and not self.crouch > 0:
             from reach_jax.errors import InvalidParameterError
 
