@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(
 
 def test_window_loss_directional_derivative_matches_finite_differences():
     """d/dε L(θ + ε v) by forward mode equals the central difference, in float64, on a 12-step window."""
-    from reach_jax import humanoid
+    from reach_jax import _mjx, humanoid
     from reach_jax.balance.tune import design_to_params
     from reach_jax.humanoid import keys as hkeys
     from reach_jax.humanoid import removal
@@ -38,8 +38,10 @@ def test_window_loss_directional_derivative_matches_finite_differences():
     f64 = lambda a: jnp.asarray(a, jnp.float64)  # noqa: E731
     args = (sim, mx, f64(keys.qpos), f64(ff), f64(xy), f64(masses), u_max, w)
     # one compiled function serves both sides (the compile is most of this test's time): the primal and the
-    # forward-mode tangent of the loss with the prefix held at ``prefix``
-    jvp = jax.jit(lambda th, prefix, v: jax.jvp(lambda t: ht.loss(t, *args, prefix_theta=prefix), (th,), (v,)))
+    # forward-mode tangent of the loss with the prefix held at ``prefix``. Compiled by ``_mjx.jit``, as the tuner's
+    # own gradient is: its factorisations inline, no LAPACK kernel (under a plain jax.jit this program carries 33
+    # LAPACK calls, and twice in the full suite on 2 cores the worker aborted while it ran)
+    jvp = _mjx.jit(lambda th, prefix, v: jax.jvp(lambda t: ht.loss(t, *args, prefix_theta=prefix), (th,), (v,)))
     v = jnp.asarray(np.random.default_rng(0).normal(size=12))
     _, dv = jvp(theta, theta, v)
     eps = 1e-5
