@@ -80,7 +80,7 @@ def _controller(args, sim):
 
 
 def simulate(sim, controller, s, duration: float):
-    """One scenario's :class:`~reach_jax.balance.rollout.Trajectory` and :class:`~reach_jax.balance.metrics.Outcome`.
+    """One scenario's :class:`~reach_jax.balance.trace.Trace` and :class:`~reach_jax.balance.metrics.Outcome`.
 
     The rollout and its metrics run as one program, exported to disk (:func:`reach_jax.cache.exported_call`)
     so that a second call with the same model, horizon and dtypes skips the 10–15 s of tracing; the compile
@@ -96,6 +96,7 @@ def simulate(sim, controller, s, duration: float):
 
     from reach_jax.balance import metrics, rollout
     from reach_jax.balance.controller import validate_gains
+    from reach_jax.balance.trace import Trace
     from reach_jax.cache import exported_call
 
     dec = rollout.DECIMATION
@@ -104,7 +105,7 @@ def simulate(sim, controller, s, duration: float):
     dtype = sim.mjx_model.opt.timestep.dtype
     controller = jax.tree.map(lambda x: jnp.asarray(np.asarray(x), dtype), controller)
     s = rollout.canonical_scenarios(s, dtype)
-    fields = lambda o: {f.name: getattr(o, f.name) for f in dataclasses.fields(o)}  # noqa: E731
+    fields = lambda o: {f.name: getattr(o, f.name) for f in dataclasses.fields(o) if getattr(o, f.name) is not None}  # noqa: E731
 
     def run(mx, c, sc):
         tr = rollout.rollout_one(sim, mx, c, sc, n, dec)
@@ -116,7 +117,7 @@ def simulate(sim, controller, s, duration: float):
                 digest(sim.corner_z0), sim.body_id, sim.hand_site, sim.ft_sites, sim.ft_sensors, sim.corner_sites,
                 n, dec))  # fmt: skip
     tr, out = exported_call("balance-simulate", run, (sim.mjx_model, controller, s), key)
-    return rollout.Trajectory(**tr), metrics.Outcome(**out)
+    return Trace(**tr), metrics.Outcome(**out)
 
 
 def balance(args) -> int:

@@ -128,7 +128,7 @@ def plot_motion(path, m: dict, printed: dict) -> None:
 
 def plot_balance(traj, sim, path, title: str) -> None:
     """A pendulum rollout (Fig. 11–12) as a PNG: the ZMP against the soles' edges, the COM reference u and the
-    hand force over time. ``traj``: one lane's :class:`~reach_jax.balance.rollout.Trajectory`; ``sim``: its
+    hand force over time. ``traj``: one lane's :class:`~reach_jax.balance.trace.Trace`; ``sim``: its
     :class:`~reach_jax.balance.model.BalanceSim`."""
     import matplotlib
 

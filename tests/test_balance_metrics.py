@@ -12,14 +12,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from reach_jax import cache
 from reach_jax.balance import metrics, scenario
 from reach_jax.balance import tune as T
 from reach_jax.balance.model import BalanceModelSpec
-from reach_jax.balance.rollout import Trajectory, canonical_scenarios
+from reach_jax.balance.rollout import canonical_scenarios
+from reach_jax.balance.trace import Trace
+from reach_jax.balance.zmp import polygon_margin, rectangle
 from reach_jax.humanoid import removal
-from reach_jax.humanoid import sequence as hseq
 from reach_jax.humanoid import sim as hsim
 
 SPEC = BalanceModelSpec()
@@ -27,7 +30,7 @@ T_TICKS = 500  # 2 s at 4 ms
 PUSH = canonical_scenarios(scenario.preset("push"), jnp.float64)  # last event at 0.4 s
 
 
-def _trace(zmp_x=None, **over) -> Trajectory:
+def _trace(zmp_x=None, **over) -> Trace:
     """A calm trace: a ZMP bump that decays by 1 s, feet down, 470 N on the soles."""
     t = np.arange(T_TICKS) * 0.004
     x = 0.03 * np.exp(-5 * np.clip(t - 0.3, 0, None)) * (t >= 0.3) if zmp_x is None else zmp_x
@@ -41,16 +44,37 @@ def _trace(zmp_x=None, **over) -> Trajectory:
         force=np.zeros((T_TICKS, 3)),
     )
     tr.update(over)
-    return Trajectory(**{k: jnp.asarray(v, jnp.float64) for k, v in tr.items()})
+    if "margin" not in tr:  # the rectangle's margin in closed form: the nearest of its four edges
+        x0, x1, y0, y1 = SPEC.support_polygon()
+        x, y = tr["zmp"][..., 0], tr["zmp"][..., 1]
+        tr["margin"] = np.minimum(np.minimum(x - x0, x1 - x), np.minimum(y - y0, y1 - y))
+    return Trace(**{k: jnp.asarray(v, jnp.float64) for k, v in tr.items()})
 
 
-def _blown_up() -> Trajectory:
+def _blown_up() -> Trace:
     """What the 1 MN push produced: after the push, NaN state and normal force, a ZMP of exactly 0."""
     good = _trace()
     k = 80
     nan = lambda a: a.at[k:].set(jnp.nan)  # noqa: E731
     return dataclasses.replace(good, zmp=good.zmp.at[k:].set(0.0), fz=nan(good.fz), u=nan(good.u),
                                foot_lift=nan(good.foot_lift), slip=nan(good.slip))  # fmt: skip
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    x=st.floats(-0.5, 0.5), y=st.floats(-0.5, 0.5), x0=st.floats(-0.3, -0.01), w=st.floats(0.02, 0.4),
+    y0=st.floats(-0.3, -0.01), h=st.floats(0.02, 0.4),
+)  # fmt: skip
+def test_polygon_margin_of_a_rectangle_is_the_nearest_edge(x, y, x0, w, y0, h):
+    """The margin the traces log and the metrics read: for a rectangle, min(x − x0, x1 − x, y − y0, y1 − y)
+    inside and out (the pendulum's soles); by a rotation of the rectangle it must not change."""
+    x1, y1 = x0 + w, y0 + h
+    want = min(x - x0, x1 - x, y - y0, y1 - y)
+    assert float(polygon_margin(np.array([x, y]), rectangle(x0, x1, y0, y1))) == pytest.approx(want, abs=1e-12)
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    R = np.array([[c, -s_], [s_, c]])
+    turned = float(polygon_margin(R @ np.array([x, y]), rectangle(x0, x1, y0, y1) @ R.T))
+    assert turned == pytest.approx(want, abs=1e-12)
 
 
 def test_a_calm_trace_passes():
@@ -139,17 +163,17 @@ def _removal_stub():
                                  scene=types.SimpleNamespace(box_half=np.array([0.05, 0.05, 0.05])))  # fmt: skip
 
 
-def _removal_trace(n=2, steps=50) -> hseq.RemovalTrace:
+def _removal_trace(n=2, steps=50) -> Trace:
     """Lanes that removed the box: lifted 0.12 m, set down 0.35 m aside, feet still, pelvis at 0.8 m."""
     box = np.zeros((n, steps, 3))
     box[:, :, 1] = np.linspace(0.0, -0.35, steps)
     box[:, :, 2] = 0.05 + 0.12 * np.sin(np.linspace(0, np.pi, steps))
     box[:, :, 0] = 0.3
-    return hseq.RemovalTrace(
+    return Trace(
         t=np.tile(np.arange(steps) * 0.002, (n, 1)), zmp=np.zeros((n, steps, 2)), fz=np.full((n, steps), 300.0),
-        margin=np.full((n, steps), 0.05), u=np.zeros((n, steps, 2)), box=box, grip=np.zeros((n, steps)),
-        foot_lift=np.zeros((n, steps)), slip=np.zeros((n, steps)), pelvis_z=np.full((n, steps), 0.8),
-        qpos=np.zeros((n, steps, 3)),
+        margin=np.full((n, steps), 0.05), u=np.zeros((n, steps, 2)), force=np.zeros((n, steps, 3)), box=box,
+        grip=np.zeros((n, steps)), foot_lift=np.zeros((n, steps)), slip=np.zeros((n, steps)),
+        pelvis_z=np.full((n, steps), 0.8), qpos=np.zeros((n, steps, 3)),
     )  # fmt: skip
 
 

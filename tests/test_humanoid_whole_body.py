@@ -58,7 +58,8 @@ def test_whole_body_qpos_is_a_valid_mujoco_pose(g1_posed):
 
 
 def test_support_polygon_and_margin():
-    from reach_jax.humanoid.rig import convex_hull, polygon_margin
+    from reach_jax.balance.zmp import polygon_margin
+    from reach_jax.humanoid.rig import convex_hull
 
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5]])
     hull = convex_hull(square)

@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 
 from reach_jax.balance.model import BalanceModelSpec
-from reach_jax.balance.rollout import Trajectory
 from reach_jax.balance.scenario import Scenario
+from reach_jax.balance.trace import Trace
 from reach_jax.balance.zmp import MIN_NORMAL_FORCE
 
 
@@ -58,13 +58,6 @@ class Outcome:
     diverged: jax.Array
 
 
-def support_margin(zmp: jax.Array, polygon) -> jax.Array:
-    """Signed distance (m) of ``zmp`` (..., 2) to the edge of the rectangle (x_min, x_max, y_min, y_max)."""
-    x0, x1, y0, y1 = polygon
-    x, y = zmp[..., 0], zmp[..., 1]
-    return jnp.minimum(jnp.minimum(x - x0, x1 - x), jnp.minimum(y - y0, y1 - y))
-
-
 def diverged(traj) -> jax.Array:
     """True where any float leaf of ``traj`` (a pytree with time on axis 0 of each leaf) is non-finite.
 
@@ -75,7 +68,7 @@ def diverged(traj) -> jax.Array:
 
 
 def outcome(
-    traj: Trajectory,
+    traj: Trace,
     s: Scenario,
     spec: BalanceModelSpec,
     band: float = 0.005,
@@ -101,7 +94,7 @@ def outcome(
     last_out = jnp.max(jnp.where(out, idx, -1))
     settled = (last_out < n - 1) & ~bad
     t_settle = jnp.where(last_out >= 0, t[jnp.minimum(last_out + 1, n - 1)] - event, 0.0)
-    margin = jnp.where(has_zmp, support_margin(traj.zmp, spec.support_polygon()), -jnp.inf)
+    margin = jnp.where(has_zmp, traj.margin, -jnp.inf)
     lift, slip = jnp.max(traj.foot_lift), jnp.max(traj.slip)
     nan = jnp.asarray(jnp.nan, norm.dtype)
     f = lambda x: jnp.where(bad, nan, x)  # noqa: E731
@@ -122,7 +115,7 @@ def outcome(
     )
 
 
-def outcomes(traj: Trajectory, s: Scenario, spec: BalanceModelSpec, **kw) -> Outcome:
+def outcomes(traj: Trace, s: Scenario, spec: BalanceModelSpec, **kw) -> Outcome:
     """:func:`outcome` over a batch (leading axis of ``traj`` and ``s``)."""
     return jax.vmap(lambda tr, sc: outcome(tr, sc, spec, **kw))(traj, s)
 

@@ -30,7 +30,8 @@ from reach_jax.balance.controller import ControllerGains, ControllerState, contr
 from reach_jax.balance.model import BalanceSim, import_mjx
 from reach_jax.balance.plant import StateSpace, discretize, state_space
 from reach_jax.balance.scenario import Scenario, hand_force
-from reach_jax.balance.zmp import zmp_of_data
+from reach_jax.balance.trace import Trace
+from reach_jax.balance.zmp import polygon_margin, rectangle, zmp_of_data
 from reach_jax.errors import InvalidParameterError, ShapeError
 from reach_jax.linalg import full_precision
 from reach_jax.sharding import Devices
@@ -46,30 +47,6 @@ class BalanceController:
 
     plant_d: StateSpace
     gains: ControllerGains
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Trajectory:
-    """What a rollout logs at every control tick (leading axis T, the number of ticks).
-
-    Attributes:
-        t: (T,) time of the measurement, s.
-        zmp: (T, 2) ZMP from the foot sensors (eq. 3.3), noise-free, m.
-        u: (T, 2) COM reference commanded by the controller, m.
-        fz: (T,) total normal force on the feet, N.
-        foot_lift: (T,) highest sole corner above its rest height, m.
-        slip: (T,) horizontal drift of the feet from rest, m.
-        force: (T, 3) force at the hand, N.
-    """
-
-    t: jax.Array
-    zmp: jax.Array
-    u: jax.Array
-    fz: jax.Array
-    foot_lift: jax.Array
-    slip: jax.Array
-    force: jax.Array
 
 
 def controller_plant(sim: BalanceSim, decimation: int = DECIMATION, spec_plants=None) -> StateSpace:
@@ -108,13 +85,14 @@ def physics_step(sim: BalanceSim, mx, d, ctrl: jax.Array, force: jax.Array):
 def rollout_one(
     sim: BalanceSim, mx, controller: BalanceController, s: Scenario, n_ticks: int, decimation: int = DECIMATION
 ):
-    """One scenario for ``n_ticks`` control ticks → :class:`Trajectory`. Pure; vmap over ``s`` to batch."""
+    """One scenario for ``n_ticks`` control ticks → :class:`~reach_jax.balance.trace.Trace`. Pure; vmap over ``s``."""
     d0 = initial_data(sim, mx)
     dtype = d0.qpos.dtype
     controller = jax.tree.map(lambda x: jnp.asarray(x, dtype), controller)
     corners = jnp.asarray(sim.corner_sites)
     corner_z0 = jnp.asarray(sim.corner_z0, dtype)
     base_xy0 = jnp.asarray(sim.qpos0[:2], dtype)
+    support = jnp.asarray(rectangle(*sim.spec.support_polygon()), dtype)
     l = jnp.asarray(sim.spec.l, dtype)
     g = sim.spec.g
     key = jax.random.wrap_key_data(s.key)
@@ -133,7 +111,8 @@ def rollout_one(
         d, f = jax.lax.scan(lambda dd, _: physics(dd, ctrl), d, None, length=decimation)
         lift = jnp.max(d.site_xpos[corners, 2] - corner_z0)
         slip = jnp.linalg.norm(d.qpos[:2] - base_xy0)
-        return (d, cs), Trajectory(t=t, zmp=zmp, u=u, fz=fz, foot_lift=lift, slip=slip, force=f[-1])
+        margin = polygon_margin(zmp, support)
+        return (d, cs), Trace(t=t, zmp=zmp, u=u, fz=fz, margin=margin, foot_lift=lift, slip=slip, force=f[-1])
 
     _, traj = jax.lax.scan(tick, (d0, ControllerState.zeros(dtype)), jnp.arange(n_ticks))
     return traj
@@ -181,11 +160,11 @@ def rollout(
     decimation: int = DECIMATION,
     chunk: int | None | str = "auto",
     devices: Devices = None,
-) -> Trajectory:
+) -> Trace:
     """Roll out a batch of scenarios (leading axis of ``scenarios``) for ``duration`` seconds.
 
     Validates eagerly, then runs the jitted, vmapped :func:`rollout_one`;
-    returns a :class:`Trajectory` with a leading batch axis. A single (unbatched)
+    returns a :class:`~reach_jax.balance.trace.Trace` with a leading batch axis. A single (unbatched)
     scenario is accepted and returns an unbatched trajectory. Batches larger
     than ``chunk`` lanes run as equal chunks of one compiled shape (the last one
     padded by repeating its final lane, the padding dropped); ``chunk=None``

@@ -30,14 +30,13 @@ from reach_jax import _mjx
 from reach_jax._progress import progress_bar
 from reach_jax.balance.controller import ControllerGains, DesignParams, design_gains
 from reach_jax.balance.design import lqr_integral
-from reach_jax.balance.metrics import outcomes, support_margin
+from reach_jax.balance.metrics import outcomes
 from reach_jax.balance.model import BalanceSim
 from reach_jax.balance.plant import identified_fit
 from reach_jax.balance.presets import named_controller, pole_design
 from reach_jax.balance.rollout import (
     DECIMATION,
     BalanceController,
-    Trajectory,
     canonical_scenarios,
     controller_plant,
     n_ticks_for,
@@ -45,6 +44,7 @@ from reach_jax.balance.rollout import (
     rollout_one,
 )
 from reach_jax.balance.scenario import Scenario
+from reach_jax.balance.trace import Trace
 from reach_jax.errors import InvalidParameterError, UnknownNameError
 from reach_jax.linalg import full_precision
 
@@ -77,7 +77,7 @@ class LossWeights:
     min_decay: float = 0.5
 
 
-def scenario_loss(traj: Trajectory, sim: BalanceSim, w: LossWeights = LossWeights()) -> jax.Array:
+def scenario_loss(traj: Trace, sim: BalanceSim, w: LossWeights = LossWeights()) -> jax.Array:
     """Tuning loss of one trajectory (dimensionless)."""
     T = traj.t.shape[0]
     frac = jnp.arange(T) / T
@@ -85,8 +85,7 @@ def scenario_loss(traj: Trajectory, sim: BalanceSim, w: LossWeights = LossWeight
     dt = traj.t[1] - traj.t[0]
     du = jnp.diff(traj.u, axis=0, prepend=traj.u[:1]) / dt
     rate = w.rate * jnp.sum((du / w.rate_scale) ** 2, axis=-1)
-    margin = support_margin(traj.zmp, sim.spec.support_polygon())
-    supp = w.support * (jax.nn.relu(w.margin_target - margin) / w.zmp_scale) ** 2
+    supp = w.support * (jax.nn.relu(w.margin_target - traj.margin) / w.zmp_scale) ** 2
     lift = w.lift * (traj.foot_lift / w.lift_scale) ** 2
     return jnp.mean(zmp + rate + supp + lift)
 

@@ -67,3 +67,20 @@ def zmp_at(d, sensor_adr, sites) -> tuple[jax.Array, jax.Array]:
 def zmp_of_data(sim, d) -> tuple[jax.Array, jax.Array]:
     """Eq. 3.3 on an ``mjx.Data`` (or ``mujoco.MjData``) of a :class:`~reach_jax.balance.model.BalanceSim`."""
     return zmp_at(d, sim.ft_sensors, sim.ft_sites)
+
+
+def polygon_margin(p, polygon):
+    """Signed distance (m) of points ``p`` (..., 2) to the edges of a CCW convex ``polygon`` (K, 2): > 0
+    inside. For an axis-aligned rectangle (:func:`rectangle`) the distances to its four edges' lines."""
+    poly = jnp.asarray(polygon)
+    a, b = poly, jnp.roll(poly, -1, axis=0)
+    e = b - a
+    n = jnp.stack([-e[:, 1], e[:, 0]], axis=-1) / jnp.linalg.norm(e, axis=-1, keepdims=True)
+    d = jnp.einsum("kc,...kc->...k", n, jnp.asarray(p)[..., None, :] - a)
+    return jnp.min(d, axis=-1)
+
+
+def rectangle(x_min: float, x_max: float, y_min: float, y_max: float) -> np.ndarray:
+    """The (4, 2) CCW corners of an axis-aligned rectangle, m (e.g. the pendulum's
+    :meth:`~reach_jax.balance.model.BalanceModelSpec.support_polygon`)."""
+    return np.array([[x_min, y_min], [x_max, y_min], [x_max, y_max], [x_min, y_max]], np.float64)

@@ -52,10 +52,11 @@ import numpy as np
 from reach_jax.balance import presets
 from reach_jax.balance.controller import DesignParams, design_gains
 from reach_jax.balance.rollout import BalanceController
+from reach_jax.balance.trace import Trace
 from reach_jax.errors import UnknownNameError
 from reach_jax.humanoid.identify import discrete_plants
 from reach_jax.humanoid.keys import KeyPostures, key_feedforward, key_postures
-from reach_jax.humanoid.sequence import RemovalTrace, batched_rollout
+from reach_jax.humanoid.sequence import batched_rollout
 from reach_jax.humanoid.sim import RemovalOptions, RemovalSim, make_sim, mjx_model, sim_dtype
 from reach_jax.robot import HumanoidModel
 
@@ -104,7 +105,7 @@ class RemovalResult:
             the support polygon over the sequence (m, > 0: the ZMP never left it).
         max_foot_lift, max_slip: (m). fell: the pelvis dropped below half its height (or diverged).
         diverged: a non-finite value in the lane's trace (the simulation blew up).
-        keys: the key postures. trace: the :class:`RemovalTrace` (lanes first).
+        keys: the key postures. trace: the :class:`~reach_jax.balance.trace.Trace` (lanes first).
         sim: the scene it ran in.
     """
 
@@ -117,7 +118,7 @@ class RemovalResult:
     fell: np.ndarray
     diverged: np.ndarray
     keys: KeyPostures
-    trace: RemovalTrace
+    trace: Trace
     sim: RemovalSim
 
 
@@ -172,7 +173,7 @@ def remove_obstacles(
     return summarize(sim, at, tr, keys)
 
 
-def summarize(sim: RemovalSim, at: np.ndarray, tr: RemovalTrace, keys: KeyPostures) -> RemovalResult:
+def summarize(sim: RemovalSim, at: np.ndarray, tr: Trace, keys: KeyPostures) -> RemovalResult:
     """Per-lane outcome from the traces (numpy). A NaN fails every check: a diverged lane fell and did not
     succeed, and its figures are NaN."""
     o = sim.options
@@ -227,7 +228,7 @@ def failure_class(res: RemovalResult) -> np.ndarray:
     return out
 
 
-def diverged_lanes(tr: RemovalTrace) -> np.ndarray:
+def diverged_lanes(tr: Trace) -> np.ndarray:
     """(N,) True where any float of a lane's trace (lanes on axis 0) is non-finite: the simulation blew up."""
     out = np.zeros(np.shape(tr.t)[0], bool)
     for x in jax.tree.leaves(tr):

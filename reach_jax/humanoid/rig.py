@@ -206,15 +206,3 @@ def rig(robot: HumanoidModel) -> Rig:
     if key not in _RIGS:
         _RIGS[key] = _build(robot)
     return _RIGS[key]
-
-
-def polygon_margin(p, polygon) -> np.ndarray:
-    """Signed distance (m) of points (..., 2) to a CCW convex polygon (K, 2): > 0 inside. numpy or jax."""
-    import jax.numpy as jnp
-
-    poly = jnp.asarray(polygon)
-    a, b = poly, jnp.roll(poly, -1, axis=0)
-    e = b - a
-    n = jnp.stack([-e[:, 1], e[:, 0]], axis=-1) / jnp.linalg.norm(e, axis=-1, keepdims=True)
-    d = jnp.einsum("kc,...kc->...k", n, jnp.asarray(p)[..., None, :] - a)
-    return jnp.min(d, axis=-1)

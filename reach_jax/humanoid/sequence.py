@@ -6,7 +6,6 @@ grasp spring, and the cooperative balancing controller (Fig. 10) on the soles' Z
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
@@ -15,36 +14,10 @@ import jax.numpy as jnp
 from reach_jax import _mjx
 from reach_jax.balance.controller import ControllerState, controller_step
 from reach_jax.balance.rollout import BalanceController
-from reach_jax.balance.zmp import zmp_at
-from reach_jax.humanoid.rig import polygon_margin
+from reach_jax.balance.trace import Trace
+from reach_jax.balance.zmp import polygon_margin, zmp_at
 from reach_jax.humanoid.sim import RemovalSim, cast_model
 from reach_jax.linalg import full_precision
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class RemovalTrace:
-    """Per-step logs of one lane (leading axes: lanes, then steps).
-
-    Attributes:
-        t: time (s). zmp: (2,) measured ZMP (m, world). fz: total normal force (N).
-        margin: ZMP's distance inside the support polygon (m). u: (2,) COM reference (m).
-        box: (3,) box position (m, world). grip: grasp gate in [0, 1].
-        foot_lift: highest sole rise (m). slip: largest sole horizontal drift (m).
-        pelvis_z: root height (m). qpos: (nq,) the simulated joint positions (for pictures).
-    """
-
-    t: jax.Array
-    zmp: jax.Array
-    fz: jax.Array
-    margin: jax.Array
-    u: jax.Array
-    box: jax.Array
-    grip: jax.Array
-    foot_lift: jax.Array
-    slip: jax.Array
-    pelvis_z: jax.Array
-    qpos: jax.Array
 
 
 def _blend(s):
@@ -117,16 +90,17 @@ def _simulator(sim: RemovalSim, mx, keys_qpos, keys_ff, box_xy, box_mass):
         xfrc = jnp.zeros_like(d.xfrc_applied).at[sim.box_body].set(wrench_box).at[sim.hand_body].add(wrench_hand)
         d = mjx.step(mx, d.replace(ctrl=ref, xfrc_applied=xfrc))
         sole = d.site_xpos[feet]
-        out = RemovalTrace(
+        out = Trace(
             t=t,
             zmp=zmp,
+            u=u,
             fz=fz,
             margin=polygon_margin(zmp, support),
-            u=u,
-            box=d.xpos[sim.box_body],
-            grip=gate,
             foot_lift=jnp.max(sole[:, 2] - sole0[:, 2]),
             slip=jnp.max(jnp.linalg.norm(sole[:, :2] - sole0[:, :2], axis=-1)),
+            force=-f,
+            box=d.xpos[sim.box_body],
+            grip=gate,
             pelvis_z=d.qpos[rg.root_qadr + 2],
             qpos=d.qpos,
         )
@@ -139,7 +113,7 @@ def _simulator(sim: RemovalSim, mx, keys_qpos, keys_ff, box_xy, box_mass):
 @full_precision
 def rollout_one(sim: RemovalSim, mx, ctrl: BalanceController, keys_qpos, keys_ff, box_xy, box_mass):
     """One lane: (7, nq) key postures, (7, nu) their feedforward offsets, box at ``box_xy`` (2,) world m,
-    mass (kg) → RemovalTrace. Pure."""
+    mass (kg) → :class:`~reach_jax.balance.trace.Trace` (the removal's scene logged too). Pure."""
     ctrl = jax.tree.map(lambda x: jnp.asarray(x, keys_qpos.dtype), ctrl)
     init, step = _simulator(sim, mx, keys_qpos, keys_ff, box_xy, box_mass)
     _, trace = jax.lax.scan(lambda c, k: step(c, k, ctrl), init, jnp.arange(sim.n_steps))

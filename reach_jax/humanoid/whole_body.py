@@ -31,7 +31,8 @@ import mujoco
 import numpy as np
 
 from reach_jax import _mjx
-from reach_jax.humanoid.rig import Rig, polygon_margin, rig
+from reach_jax.balance.zmp import polygon_margin
+from reach_jax.humanoid.rig import Rig, rig
 from reach_jax.kinematics import arm_fk, pelvis_rotation
 from reach_jax.linalg import full_precision
 from reach_jax.robot import HumanoidModel, check_hand
