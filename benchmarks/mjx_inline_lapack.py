@@ -1,4 +1,4 @@
-"""What ``reach_jax._mjx.jit``'s inline factorisations cost: the G1 removal rollout compiled with it and with a
+"""What ``reach_jax._util.mjx.jit``'s inline factorisations cost: the G1 removal rollout compiled with it and with a
 plain ``jax.jit`` (jaxlib's LAPACK ``potrf``/``trsm``), at a batch small enough for LAPACK not to hang.
 
     python benchmarks/mjx_inline_lapack.py --lanes 8 --save benchmarks/results/x.json
@@ -26,7 +26,8 @@ def main(argv=None) -> dict:
     p.add_argument("--save")
     args = p.parse_args(argv)
 
-    from reach_jax import _mjx, humanoid
+    from reach_jax import humanoid
+    from reach_jax._util import mjx as _mjx
     from reach_jax.bench.timing import environment, time_compiled
     from reach_jax.humanoid import removal
     from reach_jax.humanoid import sequence as hseq

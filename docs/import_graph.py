@@ -22,7 +22,7 @@ BEGIN, END = "<!-- import-graph:begin -->", "<!-- import-graph:end -->"
 # the rooms of the graph: a subpackage is one node, the CLI's modules are one
 GROUPS = {"reach_jax.balance": "balance", "reach_jax.humanoid": "humanoid", "reach_jax.bench": "bench",
           "reach_jax.cli": "cli", "reach_jax._cli_balance": "cli", "reach_jax._cli_humanoid": "cli",
-          "reach_jax._cli_common": "cli"}  # fmt: skip
+          "reach_jax._cli_common": "cli", "reach_jax._util": "_util"}  # fmt: skip
 
 
 def modules() -> dict[str, pathlib.Path]:
@@ -101,7 +101,7 @@ def cycles(graph) -> list[list[str]]:
 def private_uses(known=None) -> list[str]:
     """``file: module._name`` for each private name of one module that another module reads.
 
-    A private module (``reach_jax._mjx``, ``reach_jax._cli_balance``) may be imported inside the package:
+    A private module (``reach_jax._util.mjx``, ``reach_jax._cli_balance``) may be imported inside the package:
     the underscore keeps it out of the public API, not out of the house.
     """
     known = known or modules()
@@ -138,7 +138,7 @@ def room(module: str) -> str:
     return module.removeprefix("reach_jax.") if module != "reach_jax" else "reach_jax"
 
 
-UTILITIES = ("errors", "status", "validate", "linalg", "sharding", "cache", "_progress", "_mjx")
+UTILITIES = ("errors", "status", "_util")
 """Modules every room may use (exceptions, statuses, validation, small linear algebra, devices, caches,
 progress bars, the one MJX import): left out of the drawing, which would otherwise be mostly their edges."""
 

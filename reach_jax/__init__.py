@@ -8,9 +8,9 @@ the reaching motion to it, and exact derivatives of the selected posture.
 """
 
 from reach_jax import energy, implicit, motion
+from reach_jax._util.cache import cache_dir, enable_compilation_cache
 from reach_jax.arm import ArmIKOptions, arm_ik
 from reach_jax.batch import select_postures, select_postures_two_hands, solve_pelvis
-from reach_jax.cache import cache_dir, enable_compilation_cache
 from reach_jax.energy import EnergyOptions, motion_energy, pelvis_torques, posture_energy
 from reach_jax.errors import (
     DtypeError,

@@ -82,7 +82,7 @@ def _controller(args, sim):
 def simulate(sim, controller, s, duration: float):
     """One scenario's :class:`~reach_jax.balance.trace.Trace` and :class:`~reach_jax.balance.metrics.Outcome`.
 
-    The rollout and its metrics run as one program, exported to disk (:func:`reach_jax.cache.exported_call`)
+    The rollout and its metrics run as one program, exported to disk (:func:`reach_jax._util.cache.exported_call`)
     so that a second call with the same model, horizon and dtypes skips the 10–15 s of tracing; the compile
     is then a hit of the persistent XLA cache. Validates like :func:`reach_jax.balance.rollout.rollout`.
     """
@@ -94,10 +94,10 @@ def simulate(sim, controller, s, duration: float):
     import mujoco
     import numpy as np
 
+    from reach_jax._util.cache import exported_call
     from reach_jax.balance import metrics, rollout
     from reach_jax.balance.controller import validate_gains
     from reach_jax.balance.trace import Trace
-    from reach_jax.cache import exported_call
 
     dec = rollout.DECIMATION
     validate_gains(controller.gains, sim.dt * dec)

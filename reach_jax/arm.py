@@ -21,14 +21,14 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from reach_jax import linalg
+from reach_jax._util import linalg
+from reach_jax._util.linalg import full_precision
+from reach_jax._util.validate import in_range
 from reach_jax.errors import InvalidParameterError, UnknownNameError
 from reach_jax.kinematics import arm_fk, arm_jacobian, rot_x, rot_y
-from reach_jax.linalg import full_precision
 from reach_jax.manipulability import log_manipulability_reg, manipulability_from_jacobian
 from reach_jax.robot import ArmChain
 from reach_jax.swivel import SwivelOptions, structure_of, swivel_ik
-from reach_jax.validate import in_range
 
 METHODS = ("auto", "swivel", "dls")
 

@@ -17,9 +17,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax import sharding
-from reach_jax import validate as V
-from reach_jax._progress import progress_bar
+from reach_jax._util import sharding
+from reach_jax._util import validate as V
+from reach_jax._util.progress import progress_bar
+from reach_jax._util.sharding import Devices
 from reach_jax.arm import ArmIKOptions, resolve_method
 from reach_jax.errors import InvalidParameterError, ShapeError, UnknownNameError
 from reach_jax.kinematics import shoulder_position
@@ -36,7 +37,6 @@ from reach_jax.selection import (
     select_posture_two_hands,
     solve_pelvis_one,
 )
-from reach_jax.sharding import Devices
 from reach_jax.solver import SolverOptions, combine_starts, needs_fallback
 from reach_jax.status import Status
 from reach_jax.table import ReachTable, reach_table
@@ -285,7 +285,7 @@ def solve_pelvis(
         payload: scalar or (N,) kg in the hand (≥ 0), for the energy
             objective; default 0.
         devices: split the batch over several devices (``"all"``, a count,
-            devices or a mesh; :mod:`reach_jax.sharding`); default the default device.
+            devices or a mesh; :mod:`reach_jax._util.sharding`); default the default device.
 
     Composable: it can be called inside ``jax.jit``, ``jax.vmap`` and
     ``jax.grad`` / ``jax.jacfwd`` (derivatives by the implicit function theorem,
@@ -421,7 +421,7 @@ def select_postures(
         theta0, weights, payload: as in :func:`solve_pelvis`.
         options: solver settings, including the objective (displacement or energy).
         mm_rtol: converged lanes have mm ≥ mm_des·(1 − mm_rtol).
-        devices: split the batch over several devices (:mod:`reach_jax.sharding`).
+        devices: split the batch over several devices (:mod:`reach_jax._util.sharding`).
         invalid: "nan" (default): lanes whose status is not a valid answer get NaN posture fields;
             "keep": they keep the solver's last iterate (for diagnosis, never an answer).
         reach: "band" (default) or "paper": how the table constrains the shoulder distance

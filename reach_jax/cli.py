@@ -595,7 +595,7 @@ def main(argv=None) -> int:
     try:
         _check_outputs(args)
         if args.cmd != "bench":  # bench measures compile times: it must compile, not load
-            from reach_jax.cache import enable_compilation_cache
+            from reach_jax._util.cache import enable_compilation_cache
 
             enable_compilation_cache()  # a second call skips the compile (and, for balance, the tracing: ~5 s)
         from reach_jax import _cli_balance as cb

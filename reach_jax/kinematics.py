@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from reach_jax.linalg import full_precision
+from reach_jax._util.linalg import full_precision
 from reach_jax.robot import ArmChain, Hand, HumanoidModel
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from reach_jax import linalg
+from reach_jax._util import linalg
+from reach_jax._util.linalg import full_precision
 from reach_jax.kinematics import arm_jacobian
-from reach_jax.linalg import full_precision
 from reach_jax.robot import ArmChain
 
 

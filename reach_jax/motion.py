@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax import validate as V
+from reach_jax._util import validate as V
 from reach_jax.energy import time_scaling
 from reach_jax.errors import InvalidParameterError, ShapeError
 from reach_jax.kinematics import arm_fk, pelvis_rotation, shoulder_position

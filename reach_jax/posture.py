@@ -25,8 +25,8 @@ import jax
 import jax.numpy as jnp
 
 from reach_jax import energy as _energy
+from reach_jax._util.linalg import keep, sincos
 from reach_jax.kinematics import shoulder_position
-from reach_jax.linalg import keep, sincos
 from reach_jax.robot import Hand, HumanoidModel
 
 
@@ -36,7 +36,7 @@ def shoulder_terms(theta, d12, lb, theta01, one=None):
     Args:
         theta: list (θ1, θ2, θ3) of scalars.
         d12, lb, theta01: scalars (signed d12 for the hand in use).
-        one: optional runtime 1 for :func:`reach_jax.linalg.keep` (speed only).
+        one: optional runtime 1 for :func:`reach_jax._util.linalg.keep` (speed only).
 
     Returns:
         ``(P, dP, d2P)``: P as a list of 3; dP[i] = ∂P/∂θ_i (list of 3);

@@ -34,12 +34,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from reach_jax._util.linalg import full_precision
+from reach_jax._util.validate import in_range
 from reach_jax.arm import ArmIKOptions, arm_ik, reach_rotation
 from reach_jax.kinematics import arm_fk, arm_jacobian, pelvis_rotation, rot_xyz, shoulder_position
-from reach_jax.linalg import full_precision
 from reach_jax.manipulability import log_manipulability_reg, manipulability_from_jacobian
 from reach_jax.robot import Hand, HumanoidModel
-from reach_jax.validate import in_range
 
 MODES = ("auto", "off", "failed", "all")
 """``select_postures(refine=...)``: "auto" (decided per arm by :func:`resolve_mode`); no refinement; refine

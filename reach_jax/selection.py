@@ -15,10 +15,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax._util.linalg import full_precision, keep, one_like
 from reach_jax.arm import ArmIKOptions, seed_configs, solve_arm
 from reach_jax.implicit import attach
 from reach_jax.kinematics import shoulder_position
-from reach_jax.linalg import full_precision, keep, one_like
 from reach_jax.posture import energy_term, total_objective
 from reach_jax.refine import target_pose
 from reach_jax.robot import HANDS, Hand, HumanoidModel

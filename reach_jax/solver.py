@@ -32,12 +32,12 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from reach_jax import linalg
+from reach_jax._util import linalg
+from reach_jax._util.validate import in_range
 from reach_jax.energy import EnergyOptions
 from reach_jax.errors import UnknownNameError
 from reach_jax.posture import constraint_terms, shoulder_terms
 from reach_jax.status import Status
-from reach_jax.validate import in_range
 
 
 @dataclasses.dataclass(frozen=True)

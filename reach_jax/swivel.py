@@ -30,11 +30,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from reach_jax._util.linalg import atan2, full_precision, keep, one_like
+from reach_jax._util.validate import in_range
 from reach_jax.kinematics import arm_fk
-from reach_jax.linalg import atan2, full_precision, keep, one_like
 from reach_jax.robot import ArmChain
 from reach_jax.table import is_spherical, wrap_to_limits
-from reach_jax.validate import in_range
 
 _TWO_PI = 2.0 * np.pi
 _GR = float((np.sqrt(5.0) - 1.0) / 2.0)
@@ -278,7 +278,7 @@ def _geometry(R_t, F, c, s, E: _Elbow, A: _Arm, one=None):
 def _widest(branches, lo, hi, one=None):
     """Of two Euler branches (each three angles), the one with the wider joint-limit margin, wrapped to the
     limits ``lo``, ``hi`` (three each): (angles, margin in rad, < 0 outside). ``one``: a runtime 1 to keep the
-    wrapped angles (:func:`reach_jax.linalg.keep`) where they are outputs."""
+    wrapped angles (:func:`reach_jax._util.linalg.keep`) where they are outputs."""
     best, best_m = None, None
     for b in branches:
         qw = [wrap_to_limits(b[i], lo[i], hi[i]) for i in range(3)]
@@ -376,8 +376,8 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
     at the end; one point per iteration (two, vmapped, ran 3× slower: per-lane gathers of the elbow's
     values); what depends on the elbow branch alone is computed before the loop; the shoulder and wrist
     branches are chosen apart (:func:`_posture`); values read by several updates are kept
-    (:func:`reach_jax.linalg.keep`) so that XLA's CPU fusion computes them once; and the Euler angles use
-    the polynomial :func:`reach_jax.linalg.atan2`. Together 19× the plain form on the CPU, the same
+    (:func:`reach_jax._util.linalg.keep`) so that XLA's CPU fusion computes them once; and the Euler angles use
+    the polynomial :func:`reach_jax._util.linalg.atan2`. Together 19× the plain form on the CPU, the same
     postures (benchmarks/RESULTS.md).
 
     Returns ``(q (7,), reached (bool), mm (scalar), err (6,))`` like :func:`reach_jax.arm.arm_ik`:

@@ -31,13 +31,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from reach_jax import linalg, sharding
-from reach_jax.cache import cache_dir
+from reach_jax._util import linalg, sharding
+from reach_jax._util.cache import cache_dir
+from reach_jax._util.linalg import full_precision
+from reach_jax._util.sharding import Devices
+from reach_jax._util.validate import in_range
 from reach_jax.errors import InvalidParameterError, TableError
-from reach_jax.linalg import full_precision
 from reach_jax.robot import Hand, HumanoidModel, check_hand
-from reach_jax.sharding import Devices
-from reach_jax.validate import in_range
 
 TABLE_VERSION = 2
 DEFAULT_DISTANCES = tuple(np.round(np.arange(0.20, 0.7401, 0.02), 4).tolist())
@@ -234,7 +234,7 @@ def _cross(u, v):
 
 
 def _ldl_solve(L, d, b, keep):
-    """:func:`reach_jax.linalg.ldl_solve` with every intermediate computed once (:class:`_Keeper`)."""
+    """:func:`reach_jax._util.linalg.ldl_solve` with every intermediate computed once (:class:`_Keeper`)."""
     n = len(b)
     y = list(b)
     for i in range(n):
@@ -267,7 +267,7 @@ class _ArmNumbers:
 
 
 class _Keeper:
-    """:func:`reach_jax.linalg.keep` on nested lists of lanes: ``keep(x)`` is x / one (a runtime 1), which XLA
+    """:func:`reach_jax._util.linalg.keep` on nested lists of lanes: ``keep(x)`` is x / one (a runtime 1), which XLA
     computes once instead of inside every consumer. Floats, None and values kept already pass through."""
 
     def __init__(self, one):
@@ -649,7 +649,7 @@ def build_table(
     """Build the reach table by one jitted computation over all cells (:func:`table_cell` on lanes, chunked
     for progress). The left hand's table is the right arm's at mirrored orientations (exact mirror images).
 
-    ``devices`` splits each chunk over several devices (:mod:`reach_jax.sharding`).
+    ``devices`` splits each chunk over several devices (:mod:`reach_jax._util.sharding`).
     """
     check_hand(hand)
     sharding.resolve_devices(devices)
@@ -672,7 +672,7 @@ def build_table(
     arm_np = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float32), arm)
     cell = jax.jit(lambda rpy, l: table_cell(rpy, l, arm_np, options))
     mms, qs = [], []
-    from reach_jax._progress import progress_bar
+    from reach_jax._util.progress import progress_bar
 
     with progress_bar(total=n, description=f"reach table ({hand})", enabled=progress) as bar:
         for s in range(0, n + pad, chunk):

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reach_jax import cache
+from reach_jax._util import cache
 from reach_jax.balance import metrics, scenario
 from reach_jax.balance import tune as T
 from reach_jax.balance.model import BalanceModelSpec

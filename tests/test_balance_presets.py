@@ -60,7 +60,7 @@ def test_named_controller_rejects_unknown_and_lqr(sim):
 def test_zmp_reader_is_the_same_on_c_mujoco_and_mjx_and_finds_the_com_at_rest(sim):
     """zmp_at on a C MuJoCo MjData (NumPy path) and on the mjx.Data of the same state (JAX path) agree, and the
     pendulum at rest has its ZMP under its COM (the oracle: MuJoCo's subtree COM, not the sensors)."""
-    from reach_jax._mjx import mjx
+    from reach_jax._util.mjx import mjx
 
     m = sim.mj_model
     d = mujoco.MjData(m)

@@ -16,7 +16,8 @@ pytestmark = pytest.mark.skipif(
 
 def test_window_loss_directional_derivative_matches_finite_differences():
     """d/dε L(θ + ε v) by forward mode equals the central difference, in float64, on a 12-step window."""
-    from reach_jax import _mjx, humanoid
+    from reach_jax import humanoid
+    from reach_jax._util import mjx as _mjx
     from reach_jax.balance.tune import design_to_params
     from reach_jax.humanoid import keys as hkeys
     from reach_jax.humanoid import removal

@@ -1,4 +1,4 @@
-"""reach_jax.linalg (unrolled LDLᵀ, SPD solve/det, Gram matrix, polynomial sincos) against NumPy.
+"""reach_jax._util.linalg (unrolled LDLᵀ, SPD solve/det, Gram matrix, polynomial sincos) against NumPy.
 
 The functions take nested Python lists of scalars (``M[i][j]``); the jitted wrappers below
 turn an (n, n) array into such lists inside the trace, as the solver's hot loop does.
@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reach_jax import linalg
+from reach_jax._util import linalg
 
 _TOL = 1e-12  # float64, relative (well-conditioned SPD matrices, cond ≲ 50)
 _TOL32 = 1e-4  # float32, relative

@@ -11,7 +11,7 @@ PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "reach_jax"
 def test_only_one_module_imports_mjx():
     pattern = re.compile(r"^\s*(from mujoco import mjx|import mujoco\.mjx|from mujoco\.mjx import)", re.M)
     hits = [str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py") if pattern.search(p.read_text())]
-    assert hits == ["_mjx.py"], f"import mujoco.mjx through reach_jax._mjx.mjx(), not directly: {hits}"
+    assert hits == ["_util/mjx.py"], f"import mujoco.mjx through reach_jax._util.mjx.mjx(), not directly: {hits}"
 
 
 def test_first_mjx_use_prints_nothing_on_stdout():

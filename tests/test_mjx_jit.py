@@ -1,4 +1,4 @@
-"""``reach_jax._mjx.jit``: batched MJX programs factor without LAPACK on the CPU, so that they cannot hang.
+"""``reach_jax._util.mjx.jit``: batched MJX programs factor without LAPACK on the CPU, so that they cannot hang.
 
 jaxlib 0.10's batched LAPACK kernels wait on XLA's own thread pool for the chunks of a large batch; two
 such calls at once on a 2-core machine left no worker to run them, and the G1's 64-lane removal rollout
@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reach_jax import _mjx
+from reach_jax._util import mjx as _mjx
 
 
 def _spd(rng, batch, n, dtype=np.float64):
@@ -87,7 +87,7 @@ def test_two_batched_factorisations_at_64_lanes_complete():
     """The miniature of the removal hang, in a subprocess with a timeout (a hang fails, it does not stall CI)."""
     code = _PROGRAM + textwrap.dedent(
         """
-        from reach_jax import _mjx
+        from reach_jax._util import mjx as _mjx
 
         k = jax.random.normal(jax.random.key(0), (64, 35, 35), jnp.float32)
         out = jax.block_until_ready(_mjx.jit(two_factorisations)((k, 2.0 * k)))

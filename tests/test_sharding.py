@@ -1,4 +1,4 @@
-"""Batches split over several devices (reach_jax.sharding): the bad inputs here, and on 8 simulated CPU
+"""Batches split over several devices (reach_jax._util.sharding): the bad inputs here, and on 8 simulated CPU
 devices (a fresh process, ``--xla_force_host_platform_device_count=8``) sharded results equal the single-device
 results in float64 (statuses, iterations and NaN lanes exactly, floats to 1e-12; see ``_sharding_worker.py``
 for why not bit for bit), for odd batch sizes and poisoned lanes."""
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import reach_jax as rj
-from reach_jax import sharding
+from reach_jax._util import sharding
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

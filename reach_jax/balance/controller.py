@@ -24,10 +24,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax._util.linalg import full_precision
 from reach_jax.balance.design import observer_gain, state_feedback_gain
 from reach_jax.balance.plant import StateSpace
 from reach_jax.errors import InvalidParameterError, ShapeError
-from reach_jax.linalg import full_precision
 
 PLANES = ("sagittal", "lateral")
 """Plane order of every (2, ...) array in the balance package: x (forward), y (left)."""

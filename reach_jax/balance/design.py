@@ -16,9 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax._util.linalg import full_precision
 from reach_jax.balance.plant import StateSpace
 from reach_jax.errors import InvalidParameterError
-from reach_jax.linalg import full_precision
 
 
 def second_order_poles(wn, zeta) -> jax.Array:

@@ -26,7 +26,7 @@ import functools
 import mujoco
 import numpy as np
 
-from reach_jax import _mjx
+from reach_jax._util import mjx as _mjx
 from reach_jax.balance.plant import GRAVITY, PendulumParams, from_identified, pendulum
 from reach_jax.errors import InvalidParameterError
 

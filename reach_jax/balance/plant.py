@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from reach_jax._util.linalg import full_precision
 from reach_jax.errors import InvalidParameterError
-from reach_jax.linalg import full_precision
 
 GRAVITY = 9.81
 """Standard gravity used throughout the balance package (m/s²)."""

@@ -25,7 +25,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax import _mjx, sharding
+from reach_jax._util import mjx as _mjx
+from reach_jax._util import sharding
+from reach_jax._util.linalg import full_precision
+from reach_jax._util.sharding import Devices
 from reach_jax.balance.controller import ControllerGains, ControllerState, controller_step, validate_gains
 from reach_jax.balance.model import BalanceSim, import_mjx
 from reach_jax.balance.plant import StateSpace, discretize, state_space
@@ -33,8 +36,6 @@ from reach_jax.balance.scenario import Scenario, hand_force
 from reach_jax.balance.trace import Trace
 from reach_jax.balance.zmp import polygon_margin, rectangle, zmp_of_data
 from reach_jax.errors import InvalidParameterError, ShapeError
-from reach_jax.linalg import full_precision
-from reach_jax.sharding import Devices
 
 DECIMATION = 2
 """Default physics steps per control tick: 2 ms physics, a 4 ms (250 Hz) controller."""
@@ -169,7 +170,7 @@ def rollout(
     than ``chunk`` lanes run as equal chunks of one compiled shape (the last one
     padded by repeating its final lane, the padding dropped); ``chunk=None``
     runs the whole batch in one call; ``"auto"`` chunks on the CPU only (:data:`CHUNK`).
-    ``devices`` splits each call's lanes over several devices (:mod:`reach_jax.sharding`; ``chunk``
+    ``devices`` splits each call's lanes over several devices (:mod:`reach_jax._util.sharding`; ``chunk``
     then counts lanes per call over all devices).
     """
     sharding.resolve_devices(devices)

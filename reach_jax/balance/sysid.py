@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax import _mjx
+from reach_jax._util import mjx as _mjx
 from reach_jax.balance.model import BalanceSim
 from reach_jax.balance.rollout import initial_data, physics_step
 from reach_jax.balance.zmp import zmp_of_data

@@ -26,8 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from reach_jax import _mjx
-from reach_jax._progress import progress_bar
+from reach_jax._util import mjx as _mjx
+from reach_jax._util.linalg import full_precision
+from reach_jax._util.progress import progress_bar
 from reach_jax.balance.controller import ControllerGains, DesignParams, design_gains
 from reach_jax.balance.design import lqr_integral
 from reach_jax.balance.metrics import outcomes
@@ -46,7 +47,6 @@ from reach_jax.balance.rollout import (
 from reach_jax.balance.scenario import Scenario
 from reach_jax.balance.trace import Trace
 from reach_jax.errors import InvalidParameterError, UnknownNameError
-from reach_jax.linalg import full_precision
 
 GAINS_FORMAT = "reach_jax.balance.gains/1"
 

@@ -43,7 +43,7 @@ Counting conventions (per element of the output unless said otherwise):
 
 This counts what the program says, before XLA: XLA's simplifier may remove
 some of it (x·1, common subexpressions), and on CPU its fusion duplicates
-shared producers into each consumer (:mod:`reach_jax.linalg`), so the
+shared producers into each consumer (:mod:`reach_jax._util.linalg`), so the
 instructions executed can be more. The floor uses the program's count.
 """
 

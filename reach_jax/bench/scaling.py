@@ -1,6 +1,6 @@
 """``reach-jax bench posture|rollout --devices all``: throughput per device count, and the scaling efficiency.
 
-The batch is split over 1, 2, 4, … of the local devices (:mod:`reach_jax.sharding`);
+The batch is split over 1, 2, 4, … of the local devices (:mod:`reach_jax._util.sharding`);
 for each count the eager entry point (:func:`reach_jax.solve_pelvis`, single start,
 or the balance :func:`~reach_jax.balance.rollout.rollout`) is timed as
 :func:`~reach_jax.bench.timing.time_eager` does: one warm-up call (the compile

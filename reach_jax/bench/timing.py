@@ -115,7 +115,7 @@ def environment() -> dict:
     try:
         from importlib.metadata import version
 
-        from reach_jax._mjx import mjx
+        from reach_jax._util.mjx import mjx
 
         mjx()
 

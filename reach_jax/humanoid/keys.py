@@ -15,9 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from reach_jax import _mjx
+from reach_jax._util import mjx as _mjx
+from reach_jax._util.linalg import full_precision
 from reach_jax.humanoid.sim import RemovalSim, cast_model, mjx_model, sim_dtype
-from reach_jax.linalg import full_precision
 from reach_jax.robot import HumanoidModel
 
 

@@ -150,7 +150,7 @@ def remove_obstacles(
     cooperative controller of Fig. 10 (:func:`controller` with :func:`design`'s defaults) on the plant
     identified for this robot (``sim.fits``). ``named_controller(sim, "open-loop")`` is the baseline without correction.
     """
-    from reach_jax import validate
+    from reach_jax._util import validate
 
     at = validate.as_real(at, "at")
     at = np.atleast_2d(np.asarray(at, np.float64))

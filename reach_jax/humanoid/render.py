@@ -26,8 +26,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from reach_jax._util.validate import as_real
 from reach_jax.errors import DtypeError, InvalidParameterError, ReachJaxError, RenderUnavailableError, ShapeError
-from reach_jax.validate import as_real
 
 if TYPE_CHECKING:
     import mujoco

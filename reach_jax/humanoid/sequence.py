@@ -11,13 +11,13 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from reach_jax import _mjx
+from reach_jax._util import mjx as _mjx
+from reach_jax._util.linalg import full_precision
 from reach_jax.balance.controller import ControllerState, controller_step
 from reach_jax.balance.rollout import BalanceController
 from reach_jax.balance.trace import Trace
 from reach_jax.balance.zmp import polygon_margin, zmp_at
 from reach_jax.humanoid.sim import RemovalSim, cast_model
-from reach_jax.linalg import full_precision
 
 
 def _blend(s):

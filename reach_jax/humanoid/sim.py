@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from reach_jax import _mjx
+from reach_jax._util import mjx as _mjx
 from reach_jax.humanoid.adapter import name_id
 from reach_jax.humanoid.identify import Lean, PlaneFit, identify, lean
 from reach_jax.humanoid.rig import Rig, rig

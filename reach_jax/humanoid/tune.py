@@ -23,14 +23,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from reach_jax import _mjx
+from reach_jax._util import mjx as _mjx
+from reach_jax._util.linalg import full_precision
 from reach_jax.balance.controller import DesignParams
 from reach_jax.balance.tune import TUNED, TuneResult, descend, design_to_params, params_to_design
 from reach_jax.errors import InvalidParameterError
 from reach_jax.humanoid import removal
 from reach_jax.humanoid import sequence as hseq
 from reach_jax.humanoid import sim as hsim
-from reach_jax.linalg import full_precision
 
 
 @dataclasses.dataclass(frozen=True)

@@ -30,11 +30,11 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from reach_jax import _mjx
+from reach_jax._util import mjx as _mjx
+from reach_jax._util.linalg import full_precision
 from reach_jax.balance.zmp import polygon_margin
 from reach_jax.humanoid.rig import Rig, rig
 from reach_jax.kinematics import arm_fk, pelvis_rotation
-from reach_jax.linalg import full_precision
 from reach_jax.robot import HumanoidModel, check_hand
 
 
@@ -239,7 +239,7 @@ def whole_body_posture(
             targets: (N, 3) reaching points in the posture frame (m).
         payload: scalar or (N,) kg held at the palm (counted in the COM task).
     """
-    from reach_jax import validate
+    from reach_jax._util import validate
 
     check_hand(hand)
     rg = rig(robot)

@@ -38,7 +38,7 @@ def enable_compilation_cache(min_compile_seconds: float = 0.0) -> pathlib.Path:
 @functools.cache
 def source_digest() -> str:
     """sha256 of reach_jax's own ``.py`` files: a traced program is stale once the code that traced it changed."""
-    root = pathlib.Path(__file__).parent
+    root = pathlib.Path(__file__).parents[1]  # the package: this file lives in reach_jax/_util/
     h = hashlib.sha256()
     for p in sorted(root.rglob("*.py")):
         h.update(p.relative_to(root).as_posix().encode())
