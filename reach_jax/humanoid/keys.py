@@ -125,7 +125,7 @@ def key_postures(sim: RemovalSim, grip, box_mass=0.0, table=None, progress: bool
     # the paper's distance and non-valid keys posed too: the removal sequence as tuned (issue 20 revisits both);
     # keys the two stages miss are refined jointly. On the 16-position grid of benchmarks/humanoid_removal.py:
     # 41 of 96 keys valid without, 63 with, of the 66 the independent full-posture optimiser solves
-    # (tests/test_refine.py); with the G1's whole flat-footed squat range (squat_depth=1) 64 and 88 of 90
+    # (tests/core/test_refine.py); with the G1's whole flat-footed squat range (squat_depth=1) 64 and 88 of 90
     sol = rj.select_postures(tg, mm_des, stance, sim.hand, table=table, invalid="keep", reach="paper", refine="failed")
     load = (np.asarray(LOADED[1:])[None, :] * np.broadcast_to(np.asarray(box_mass, np.float32), (n,))[:, None]).ravel()
     wb = whole_body_posture(robot, sol.theta, sol.q_arm, tg, sim.hand, payload=load.astype(np.float32))

@@ -79,7 +79,7 @@ def _simulator(sim: RemovalSim, mx, keys_qpos, keys_ff, box_xy, box_mass):
         u, cs = u.astype(dtype), jax.tree.map(lambda x: x.astype(dtype), cs)  # x64 on, float32 lanes
         ref, gate = schedule(sim, t, keys_ctrl)
         # the COM reference u moves the inclination set point of eq. 3.1 by u / l (identify.lean; the
-        # signs are checked by tests/test_humanoid_removal.py)
+        # signs are checked by tests/humanoid/test_humanoid_removal.py)
         ref = ref + lean_m @ u
         palm, grip = d.site_xpos[palm_site], d.site_xpos[grip_site]
         rel = palm - grip

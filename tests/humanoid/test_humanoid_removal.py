@@ -132,7 +132,7 @@ def test_remove_obstacles_bad_inputs(sim):
 
 
 def test_the_batched_rollout_factors_without_lapack_on_the_cpu(sim):
-    """The 64-lane rollout once hung on the 2-core CPU in jaxlib's batched LAPACK Cholesky (tests/test_mjx_jit.py
+    """The 64-lane rollout once hung on the 2-core CPU in jaxlib's batched LAPACK Cholesky (tests/util/test_mjx_jit.py
     has the mechanism): its lowered program, at 64 lanes, has no LAPACK call left (no Cholesky, no
     triangular solve)."""
     import jax

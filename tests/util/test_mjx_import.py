@@ -5,7 +5,7 @@ import re
 import subprocess
 import sys
 
-PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "reach_jax"
+PACKAGE = pathlib.Path(__file__).resolve().parents[2] / "reach_jax"
 
 
 def test_only_one_module_imports_mjx():

@@ -1,4 +1,4 @@
-"""Run by tests/test_sharding.py in a fresh process with 8 simulated CPU devices (XLA_FLAGS set by the caller).
+"""Run by tests/util/test_sharding.py in a fresh process with 8 simulated CPU devices (XLA_FLAGS set by the caller).
 
 Prints one JSON object: for each entry point and batch size, whether the sharded results equal the
 single-device results (float64): integers, statuses and NaN positions exactly, floats to 1e-12, and the

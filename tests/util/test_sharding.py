@@ -17,7 +17,7 @@ import pytest
 import reach_jax as rj
 from reach_jax._util import sharding
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def test_resolve_devices_names_and_bad_inputs():
@@ -71,7 +71,7 @@ def _worker(which: str) -> dict:
     env["JAX_PLATFORMS"] = "cpu"
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
     r = subprocess.run(
-        [sys.executable, str(ROOT / "tests" / "_sharding_worker.py"), which],
+        [sys.executable, str(ROOT / "tests" / "util" / "_sharding_worker.py"), which],
         env=env, capture_output=True, text=True, timeout=1800,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
