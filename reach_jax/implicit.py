@@ -23,32 +23,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from reach_jax.posture import constraint, total_objective
+from reach_jax.posture import kkt_rows
 from reach_jax.status import Status
-
-
-def kkt_rows(Q, active, data, hands: tuple[str, ...], objective_spec) -> jax.Array:
-    """h(Q) with the active set (module docstring): (3 + m,).
-
-    Args:
-        Q: (3 + m,) = (θ1, θ2, θ3, λ_1..λ_m).
-        active: (3,) int: −1 lower bound, +1 upper bound, 0 free.
-        data: ``(targets (m, 3), l0s (m,), theta0 (3,), weights (3,), payload, robot)``.
-        objective_spec: ``(w_disp, w_energy, EnergyOptions)``.
-    """
-    targets, l0s, theta0, weights, payload, robot = data
-    w_disp, w_energy, eopt = objective_spec
-    theta, lam = Q[:3], Q[3:]
-    grad_f = jax.grad(total_objective)(theta, targets, theta0, weights, payload, robot, hands, w_disp, w_energy, eopt)
-    gs, dgs = [], []
-    for j, hand in enumerate(hands):
-        g, dg = jax.value_and_grad(constraint)(theta, targets[j], l0s[j], robot, hand)
-        gs.append(g)
-        dgs.append(dg)
-    stat = grad_f - sum(lam[j] * dgs[j] for j in range(len(hands)))
-    bound = jnp.where(active > 0, robot.theta_max, robot.theta_min).astype(theta.dtype)
-    rows = jnp.where(active != 0, theta - bound, stat)
-    return jnp.concatenate([rows, jnp.stack(gs)])
 
 
 def _attach_jvp_impl(primals, tangents, hands, objective_spec):
@@ -73,7 +49,7 @@ def attach(Q, active, status, data, hands: tuple[str, ...], objective_spec) -> j
         Q: (3 + m,) the solution (its own tangent is ignored: pass it through
             ``lax.stop_gradient``).
         active: (3,) int8 active set. status: int32 :class:`Status` of the lane.
-        data: as in :func:`kkt_rows`; its tangents drive dQ.
+        data: as in :func:`reach_jax.posture.kkt_rows`; its tangents drive dQ.
     """
     ok = Status.is_ok_jax(status)
     return _attach_fn(hands, objective_spec)(Q, active, ok, data)

@@ -1,4 +1,4 @@
-"""The posture problem: objective (2.7.1, 2.17), constraint (2.7.2), KKT residual (2.9).
+"""The posture problem: objective (2.7.1, 2.17), constraint (2.7.2), the KKT system (2.9).
 
     min_Θ f(Θ) = Σ_i W_S,i (θ_i − θ0_i)²        (2.17; W_S = 1 gives 2.7.1)
     s.t.  g(Θ) = ‖T − P(Θ)‖² − l0² = 0          (2.7.2)
@@ -99,6 +99,36 @@ def constraint(theta: jax.Array, target: jax.Array, l0: jax.Array, robot: Humano
     return jnp.sum(r * r) - l0**2
 
 
+def kkt_rows(Q, active, data, hands: tuple[str, ...], objective_spec) -> jax.Array:
+    """h(Q) of eq. 2.9 with an active set: (3 + m,), the one array form of the KKT system.
+
+    Rows: θ_i − bound_i where pelvis bound i is active, else ∂f/∂θ_i − Σ_j λ_j ∂g_j/∂θ_i (2.9.1); then
+    g_j (2.9.2) for each of the m hands. The solver's loop computes the same conditions in its scaled,
+    scalar form (:func:`reach_jax.solver.lm_pelvis`), and :mod:`reach_jax.implicit` differentiates these rows.
+
+    Args:
+        Q: (3 + m,) = (θ1, θ2, θ3, λ_1..λ_m).
+        active: (3,) int: −1 lower bound, +1 upper bound, 0 free.
+        data: ``(targets (m, 3), l0s (m,), theta0 (3,), weights (3,), payload, robot)``.
+        hands: the m hands, in the order of ``targets``.
+        objective_spec: ``(w_disp, w_energy, EnergyOptions or None)``: f of :func:`total_objective`.
+    """
+    targets, l0s, theta0, weights, payload, robot = data
+    w_disp, w_energy, eopt = objective_spec
+    theta, lam = Q[:3], Q[3:]
+    grad_f = jax.grad(total_objective)(theta, targets, theta0, weights, payload, robot, hands, w_disp, w_energy, eopt)
+    gs, dgs = [], []
+    for j, hand in enumerate(hands):
+        g, dg, _ = constraint_terms(list(theta), list(targets[j]), l0s[j], robot.d12_signed(hand), robot.lb,
+                                    robot.theta01)  # fmt: skip
+        gs.append(g)
+        dgs.append(jnp.stack(dg))
+    stat = grad_f - sum(lam[j] * dgs[j] for j in range(len(hands)))
+    bound = jnp.where(active > 0, robot.theta_max, robot.theta_min).astype(theta.dtype)
+    rows = jnp.where(active != 0, theta - bound, stat)
+    return jnp.concatenate([rows, jnp.stack(gs)])
+
+
 def kkt_residual(
     Q: jax.Array,
     target: jax.Array,
@@ -108,12 +138,10 @@ def kkt_residual(
     robot: HumanoidModel,
     hand: Hand = "right",
 ) -> jax.Array:
-    """h(Q) of eq. 2.9 for Q = (θ1, θ2, θ3, λ): (4,) = (∇f − λ∇g, g)."""
-    theta, lam = Q[:3], Q[3]
-    d12 = robot.d12_signed(hand)
-    g, dg, _ = constraint_terms(list(theta), list(target), l0, d12, robot.lb, robot.theta01)
-    stat = 2.0 * weights * (theta - theta0) - lam * jnp.stack(dg)
-    return jnp.concatenate([stat, g[None]])
+    """h(Q) of eq. 2.9 for Q = (θ1, θ2, θ3, λ): (4,) = (∇f − λ∇g, g), one hand, the displacement objective
+    (2.17), no bound active: :func:`kkt_rows` for that case."""
+    data = (target[None], jnp.reshape(l0, (1,)), theta0, weights, 0.0, robot)
+    return kkt_rows(Q, jnp.zeros(3, jnp.int8), data, (hand,), (1.0, 0.0, None))
 
 
 def energy_of_posture(theta, targets, theta0, payload, robot: HumanoidModel, hands, energy_options) -> jax.Array:

@@ -9,7 +9,7 @@
 
   (compare f at the other optimum; "weighted" f = D + wẼ, "energy" f = Ẽ + ρD with ρ < 1 = w).
   The solver is local, so these are asserted on the large majority of lanes.
-* The KKT conditions of converged lanes, through :func:`reach_jax.implicit.kkt_rows`.
+* The KKT conditions of converged lanes, through :func:`reach_jax.posture.kkt_rows`.
 * Implicit derivatives (float64) against central finite differences of the solve itself, against
   differentiating the unrolled LM iterations, jacfwd against jacrev, active bounds, invalid lanes
   under vmap, and the chain rule through the reach-table inverse.
@@ -31,8 +31,7 @@ import pytest
 import reach_jax as rj
 from reach_jax.bench import reachable_targets
 from reach_jax.energy import EnergyOptions
-from reach_jax.implicit import kkt_rows
-from reach_jax.posture import energy_term
+from reach_jax.posture import energy_term, kkt_rows
 from reach_jax.table import lookup_l0
 
 _N = 64  # float32 comparison batch
