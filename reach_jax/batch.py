@@ -321,11 +321,10 @@ def host_fallback() -> bool:
     """Whether :func:`solve_pelvis` runs its second start on the failed lanes only (host-side), or in every lane.
 
     On the CPU, compacting the few per cent of failed lanes on the host and
-    re-running only them is cheaper than a second start in every lane (1.30e6
-    against 6.3e5–7.0e5 targets/s at 1e6 lanes, 2 cores). On an accelerator the
-    round trip costs more than the arithmetic (H100, 1e7 lanes: 1.9 s with the
-    host fallback, against ~4 ms for one start), so both starts run in every
-    lane, in one program (the same rule, ``combine_starts``, picks the answer).
+    re-running only them is cheaper than a second start in every lane. On an
+    accelerator the round trip costs more than the arithmetic, so both starts run
+    in every lane, in one program (the same rule, ``combine_starts``, picks the
+    answer). Figures: benchmarks/RESULTS.md, "Why the defaults".
     """
     return jax.default_backend() == "cpu"
 
@@ -337,8 +336,8 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
     of the failed lanes only. They run in chunks of one fixed size per batch
     size N (⌈N/8⌉ capped at 4096, the last chunk padded): the first start
     fails on a few per cent of lanes, so one chunk of N/8 usually holds them
-    all (a chunk of N made a 1,000-lane energy solve cost two full batches,
-    785 ms instead of ~440 ms). That program is compiled with the first call
+    all (a chunk of N made a small energy solve cost two full batches). That
+    program is compiled with the first call
     of each batch shape, so a second call never compiles.
     """
     status = np.asarray(sol.status)

@@ -88,10 +88,9 @@ class EnergyOptions:
         arm_com: arm COM position along the shoulder-to-hand vector (fraction).
         leg_lift: fraction of the leg mass (m_total − m_upper) that moves with θ1.
         smoothing: ε (J) of the smoothed positive part for "positive"; 0 is
-            exact. On 1,000 random reachable targets with a 5 kg payload
-            (float32, 12 iterations) the energy solve gave a valid answer for
-            86 % of lanes at ε = 0.5 J, 95 % at 2 J and 98 % at 5 J; 2 J blurs
-            the kink over about 5 mm of height or 1.5° of pitch.
+            exact. A larger ε lets more lanes converge and blurs the kink more
+            (2 J: about 5 mm of height or 1.5° of pitch); figures:
+            benchmarks/RESULTS.md, "Why the defaults".
     """
 
     measure: str = "positive"

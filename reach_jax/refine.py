@@ -51,10 +51,10 @@ def resolve_mode(mode: str, arm) -> str:
 
     The reach table (eq. 2.3) stores one best manipulability per distance and orientation, taken for a hand
     straight below the shoulder. With a spherical shoulder (S-R-S) the other directions give the same
-    value, so the two stages are the whole method (DRC-Hubo: recall 99 % at mm_des 0.04, 100 % at 0.02).
-    Without one (the Menagerie G1 and Apollo), other directions differ by tens of per cent, and the two
-    stages alone missed 20-33 % of the postures an independent optimiser finds; the refinement of the
-    missed lanes recovers them (benchmarks/RESULTS.md). Where the arm's numbers are traced (a robot passed
+    value, so the two stages are the whole method. Without one (the Menagerie G1 and Apollo), other
+    directions differ by tens of per cent, and the two stages alone miss postures an independent optimiser
+    finds; the refinement of the missed lanes recovers them (recall figures: benchmarks/RESULTS.md,
+    "select_postures(refine="auto")"). Where the arm's numbers are traced (a robot passed
     as a traced argument of a user's ``jax.jit``) "auto" stays "off".
     """
     if mode != "auto":

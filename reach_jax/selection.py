@@ -278,9 +278,8 @@ def select_passes(
         # pipeline). The table holds the best manipulability for a hand straight below the shoulder; in
         # other directions the arm can fall short of it, or miss the orientation, at the band's end.
         # "band": l0 moves 0.1, 0.35, then all of the way from the first choice to the retry target, the band's
-        # middle or the nearest distance the pelvis reaches if that is further (_RETRY, _shoulder_distance; on
-        # 300 targets against a full-posture optimiser with the closed-form arm, recall 100 % / 99.0 % at mm_des
-        # 0.02 / 0.04; 98.65 % at 0.04 with the band's middle alone). "paper": a short arm
+        # middle or the nearest distance the pelvis reaches if that is further (_RETRY, _shoulder_distance; the
+        # recall against the band's middle alone: benchmarks/RESULTS.md, Why the defaults). "paper": a short arm
         # asks the table for more manipulability, mm_des·(mm_des / mm), so a shorter l0 (a failed
         # pelvis solve or IK repeats).
         ask, frac, done, best = carry

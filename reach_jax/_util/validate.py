@@ -5,9 +5,8 @@ subclass with a one-line message; nothing here runs under jit.
 
 Inputs that are already ``jax.Array`` objects stay where they are: their checks run
 on their device and only a boolean comes back, so a GPU batch is not copied to the
-host and back; broadcast defaults travel as one row (:func:`to_jax`). On an H100, a
-1e7-target ``solve_pelvis`` took 129 ms with host-side checks and N-lane defaults,
-29 ms without, against 9.4 ms for its jitted core.
+host and back; broadcast defaults travel as one row (:func:`to_jax`): host-side checks
+cost a large batch more than its jitted core (figures: benchmarks/RESULTS.md, "Why the defaults").
 """
 
 from __future__ import annotations

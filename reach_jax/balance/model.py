@@ -45,9 +45,9 @@ class BalanceModelSpec:
         foot_mass: kg per foot (below the F/T sensors, so invisible to the measured ZMP).
         hand: hand point in the body frame at θ = 0, m (x forward, y left, z up from the pivot).
         body_inertia: principal inertia of the body about its COM, kg·m² (small: a point mass).
-        dt: physics time step, s. With 2 ms steps, a 4 ms contact time constant and 5 kg
-            feet the contacts' own dissipation shifts the identified ξ by about +1.8 %;
-            at 4 ms / 8 ms it was +5 % (measured with :func:`reach_jax.balance.sysid.identify`).
+        dt: physics time step, s. The contacts' own dissipation biases the identified ξ, the
+            more the longer the step and the contact time constant (figures: benchmarks/RESULTS.md,
+            Why the defaults).
         sphere_radius: radius of the sole contact spheres, m; friction: sliding friction.
         contact_timeconst: MuJoCo contact time constant (solref), s, at least 2·dt. The
             soft contacts add a rotational compliance under the feet in series with K;

@@ -139,9 +139,9 @@ def n_ticks_for(sim: BalanceSim, duration: float, decimation: int = DECIMATION) 
 
 
 CHUNK = 256
-"""Lanes per compiled call of :func:`rollout` on a CPU (``chunk="auto"``). On the 2-core CPU, batch 256 ran fastest
-(2.2e4 steps/s; 1.7e4 at 1024) and the compile at batch 4096 had not finished after 4 min (35 s at 1024), so big
-batches run as chunks there. On an accelerator ``"auto"`` runs the whole batch in one call."""
+"""Lanes per compiled call of :func:`rollout` on a CPU (``chunk="auto"``): on the 2-core CPU batch 256 ran fastest
+and a batch of thousands took minutes to compile, so big batches run as chunks there (figures: benchmarks/RESULTS.md,
+Why the defaults). On an accelerator ``"auto"`` runs the whole batch in one call."""
 
 
 def resolve_chunk(chunk) -> int | None:

@@ -17,8 +17,9 @@ n₁ absorbs the sampling delay of the digital loop (ideally 0).
 
 An equation-error (ARX) fit in the time domain was tried first and rejected:
 at a 4 ms sample time the information sits in second differences of the ZMP
-that are smaller than the contact chatter, which biased ω_n by 8 % and the
-DC gain by 50 %; the frequency-domain fit averages the chatter out.
+that are smaller than the contact chatter, which biased the fit (figures:
+benchmarks/RESULTS.md, Why the defaults); the frequency-domain fit averages
+the chatter out.
 """
 
 from __future__ import annotations

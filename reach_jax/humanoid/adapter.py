@@ -308,11 +308,9 @@ SQUAT_DEPTH = 0.12
 
 The squat keeps the hip above the ankle. A posture that also pitches the torso needs the hips further
 back over the feet for its COM, which the ankle's range does not allow deep in the squat: the simplified
-model's box of Θ bounds is not the whole body's feasible set. On the 12 G1 postures of
-tests/humanoid/test_humanoid_whole_body.py (pitch up to the 0.9 rad bound), the whole-body IK kept every foot
-within 1.4 mm at 12 % (θ1 ∈ [−0.036, −0.020] m); at 25 % a posture with θ2 = 0.9 left a foot 9 mm off,
-at 50 % 20 mm, at the full depth (θ1 down to −0.157 m) 41 mm. Pass ``squat_depth`` (and narrower
-``pitch_limits``) for deeper crouches."""
+model's box of Θ bounds is not the whole body's feasible set: deeper than 12 % the whole-body IK left a
+foot off the floor on pitched G1 postures (figures: benchmarks/RESULTS.md, "Why the defaults").
+Pass ``squat_depth`` (and narrower ``pitch_limits``) for deeper crouches."""
 
 
 def from_mjcf(

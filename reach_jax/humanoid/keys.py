@@ -142,8 +142,8 @@ def key_postures(sim: RemovalSim, grip, box_mass=0.0, table=None, progress: bool
 LOADED = (0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0)
 """Keys at which the hand carries the box: lifted at 3, carried at 4. Key 5 (set down) is balanced for the
 box resting on the floor: the load leaves the hand at touchdown, at the end of the blend 4 → 5, and a key 5
-still leaning against the box's weight tipped the G1 backward after the release (CPU MJX, 15 boxes: 40 %
-success, against 67 % with key 5 unloaded; half a load at key 5: 47 %)."""
+still leaning against the box's weight tipped the G1 backward after the release (figures:
+benchmarks/RESULTS.md, "Why the defaults")."""
 
 
 @full_precision

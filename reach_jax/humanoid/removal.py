@@ -67,9 +67,8 @@ def design(
     """The Fig. 10 pole design on the identified plant: the closed-loop pair at the plant's own ω_n with
     damping ``zeta``, the observer ``obs_factor`` times faster, and the PI ZMP gains ``kp``, ``ki``.
 
-    The defaults were chosen on the G1 over 20 boxes (1–5 kg, CPU MJX): the damping loop raises the
-    success from 50 % (open loop) to 60 %, k_i 0.2 on top to 65 %; k_i ≥ 1, ζ 1 or the PI without the
-    damping loop make it fall (the ZMP compensator alone excites the 1.2 Hz sway, ξ 0.07).
+    The defaults were chosen on the G1 over 20 boxes: a large k_i, ζ 1 or the PI without the damping loop
+    excite the lightly damped sway and make it fall (figures: benchmarks/RESULTS.md, "Why the defaults").
     """
     wn = np.array([f.wn for f in sim.fits])
     return presets.pole_design(wn, zeta=zeta, obs_factor=obs_factor, kp=kp, ki=ki, u_max=sim.options.u_max)
