@@ -130,6 +130,25 @@ def private_uses(known=None) -> list[str]:
     return sorted(set(out))
 
 
+MJX_ROOMS = ("balance", "humanoid")
+"""The rooms whose programs run MJX: they compile through ``_util.mjx.jit`` (the Cholesky factorisations and
+triangular solves inline on the CPU, where jaxlib's batched LAPACK hung), never by a plain ``jax.jit``."""
+
+
+def plain_jits(known=None) -> list[str]:
+    """``file:line`` of each ``jax.jit`` (called, or as a decorator) in a module of :data:`MJX_ROOMS`."""
+    known = known or modules()
+    out = []
+    for name, path in known.items():
+        if room(name) not in MJX_ROOMS:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if (isinstance(node, ast.Attribute) and node.attr == "jit" and isinstance(node.value, ast.Name)
+                    and node.value.id == "jax"):  # fmt: skip
+                out.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    return sorted(out)
+
+
 def room(module: str) -> str:
     """The node ``module`` is drawn as: its subpackage or the CLI (:data:`GROUPS`), else its own name."""
     for prefix, group in GROUPS.items():
@@ -179,6 +198,7 @@ def main(argv) -> int:
     if "--check" in argv:
         problems = [f"import cycle: {' <-> '.join(c)}" for c in cycles(graph)]
         problems += [f"private name used outside its module: {p}" for p in private_uses()]
+        problems += [f"plain jax.jit in an MJX room (use _util.mjx.jit): {p}" for p in plain_jits()]
         problems += ["docs/architecture.md: the import graph is stale (python docs/import_graph.py --write)"] * stale()
         print("\n".join(problems) or "ok")
         return 1 if problems else 0

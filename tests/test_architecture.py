@@ -28,6 +28,20 @@ def test_no_private_name_crosses_a_module():
     assert G.private_uses() == []
 
 
+def test_mjx_rooms_compile_through_the_one_mjx_jit(tmp_path):
+    """Every program of balance/ and humanoid/ is compiled by ``_util.mjx.jit``; the check finds a plain one."""
+    assert G.plain_jits() == []
+    fake = tmp_path / "reach_jax" / "humanoid" / "fake.py"
+    fake.parent.mkdir(parents=True)
+    fake.write_text("import jax\n\n\n@jax.jit\ndef f(x):\n    return x\n")
+    root = G.ROOT
+    try:
+        G.ROOT = tmp_path
+        assert G.plain_jits({"reach_jax.humanoid.fake": fake}) == ["reach_jax/humanoid/fake.py:4"]
+    finally:
+        G.ROOT = root
+
+
 def test_core_does_not_import_the_halves(graph):
     """The posture core never reaches into balance/, humanoid/, bench/ or the CLI."""
     rooms = ("balance", "humanoid", "bench", "cli")

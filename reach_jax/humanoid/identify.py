@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from reach_jax._util import mjx as _mjx
 from reach_jax.balance.plant import StateSpace, from_identified, state_space
 from reach_jax.balance.zmp import sensor_readings, zmp_from_sensors
 from reach_jax.errors import InvalidParameterError
@@ -103,7 +104,7 @@ def step_responses(m, qpos0, ctrl0, lean_: Lean, sensor_adr, foot_sites, amplitu
     The robot stands ``settle`` s at the set points ``ctrl0`` from ``qpos0``, then the step starts.
     Returns ``(t (n,), y (2, 2, n))``: y the ZMP change (m) in the plane stepped, per unit command.
     """
-    zf = jax.jit(zmp_from_sensors)
+    zf = _mjx.jit(zmp_from_sensors)
     feet = np.asarray(foot_sites)
     dt = float(m.opt.timestep)
     n_settle, n = int(round(settle / dt)), int(round(duration / dt))

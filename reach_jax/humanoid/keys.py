@@ -198,4 +198,4 @@ def key_feedforward(sim: RemovalSim, keys_qpos, box_mass):
 @functools.cache
 def _ff_batched(sim: RemovalSim):
     one = lambda mx, q, w: static_torques(sim, mx, q, w)  # noqa: E731
-    return jax.jit(jax.vmap(jax.vmap(one, (None, 0, 0)), (None, 0, 0)))
+    return _mjx.jit(jax.vmap(jax.vmap(one, (None, 0, 0)), (None, 0, 0)))

@@ -209,7 +209,7 @@ def whole_body_one(rg: Rig, mx, theta, q_arm, target, hand: str = "right", optio
 
 @functools.cache
 def _batched(rg: Rig, hand: str, options: WholeBodyOptions):
-    return jax.jit(
+    return _mjx.jit(
         jax.vmap(lambda mx, t, q, p, w: whole_body_one(rg, mx, t, q, p, hand, options, w), (None, 0, 0, 0, 0))
     )
 
