@@ -10,7 +10,7 @@ import sys
 from reach_jax._cli_common import note, print_json
 from reach_jax.errors import InvalidParameterError
 
-SCENARIOS = ("push", "collision", "lift", "release", "lift-release")
+SCENARIOS = ("push", "collision", "lift", "release", "lift-release", "fig15")
 """``reach_jax.balance.scenario.PRESETS``, spelled out so that building the parser imports no JAX."""
 CONTROLLERS = ("paper", "lqr", "open-loop")
 """``reach_jax.balance.tune.BASELINES``, spelled out so that building the parser imports no JAX."""
@@ -24,7 +24,7 @@ def add_parsers(sub) -> None:
     b.add_argument("--scenario", choices=SCENARIOS, default="lift", help="disturbance (default lift)")
     b.add_argument("--mass", type=float, default=5.0, help="payload for lift/release, kg (default 5)")
     b.add_argument("--force", type=float, default=60.0, help="push/collision force at the hand, N (default 60)")
-    b.add_argument("--duration", type=float, default=5.0, help="seconds simulated (default 5)")
+    b.add_argument("--duration", type=float, help="seconds simulated (default 5; 45 for fig15, the paper's timeline)")
     b.add_argument("--controller", choices=CONTROLLERS, default="paper",
                    help="baseline controller (default paper; ignored with --gains)")  # fmt: skip
     b.add_argument("--gains", type=pathlib.Path, help="gains JSON written by `reach-jax tune --out`")
@@ -134,6 +134,9 @@ def balance(args) -> int:
         raise InvalidParameterError(f"--mass {args.mass:g} kg must be in (0, 50]")
     if not math.isfinite(args.force):
         raise InvalidParameterError(f"--force {args.force:g}: must be a finite force in N")
+    timeline = args.scenario == "fig15"
+    if args.duration is None:
+        args.duration = scenario.FIG15_DURATION if timeline else 5.0
     _duration("--duration", args.duration)
     sim = model.make_sim()
     name, ctrl = _controller(args, sim)
@@ -142,16 +145,24 @@ def balance(args) -> int:
     traj, o = simulate(sim, ctrl, s, args.duration)
     out = metrics.as_dict(o)
     out = {"scenario": args.scenario, "mass_kg": args.mass, "controller": name, "duration_s": args.duration, **out}
+    events = [e for e in scenario.FIG15_EVENTS if e[1] < args.duration] if timeline else []
+    if events:
+        out["events"] = metrics.event_responses(traj.t, traj.zmp, events, args.duration)
     if args.plot:
         from reach_jax.plotting import plot_balance
 
-        plot_balance(traj, sim, args.plot, f"{args.scenario} ({name})")
+        plot_balance(traj, sim, args.plot, f"{args.scenario} ({name})", events=events)
         out["plot"] = str(args.plot)
     if args.json:
         print_json(out)
     else:
         for k, v in out.items():
-            print(f"{k:>22}: {v:.4g}" if isinstance(v, float) else f"{k:>22}: {v}")
+            if k != "events":
+                print(f"{k:>22}: {v:.4g}" if isinstance(v, float) else f"{k:>22}: {v}")
+        for e in out.get("events", []):
+            back = "never" if math.isnan(e["settled_s"]) else f"after {e['settled_s']:.2f} s"
+            print(f"{e['event']:>10} at {e['t_s']:4.1f} s: peak ZMP {1e3 * e['peak_m']:5.1f} mm after "
+                  f"{e['t_peak_s']:.2f} s, back within 3 mm {back}, ends at {1e3 * e['final_m']:.2f} mm")  # fmt: skip
     if out["diverged"]:
         print("reach-jax: the simulation diverged (a non-finite state): no outcome is valid", file=sys.stderr)
         return 1

@@ -126,10 +126,11 @@ def plot_motion(path, m: dict, printed: dict) -> None:
     plt.close(fig)
 
 
-def plot_balance(traj, sim, path, title: str) -> None:
-    """A pendulum rollout (Fig. 11–12) as a PNG: the ZMP against the soles' edges, the COM reference u and the
-    hand force over time. ``traj``: one lane's :class:`~reach_jax.balance.trace.Trace`; ``sim``: its
-    :class:`~reach_jax.balance.model.BalanceSim`."""
+def plot_balance(traj, sim, path, title: str, events=()) -> None:
+    """A pendulum rollout (Fig. 11–12, 15) as a PNG: the ZMP against the soles' edges, the COM reference u and
+    the hand force over time. ``traj``: one lane's :class:`~reach_jax.balance.trace.Trace`; ``sim``: its
+    :class:`~reach_jax.balance.model.BalanceSim`; ``events``: (name, time s) pairs drawn as labelled lines
+    (e.g. :data:`~reach_jax.balance.scenario.FIG15_EVENTS`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -151,7 +152,11 @@ def plot_balance(traj, sim, path, title: str) -> None:
     ax[2].set_ylabel("hand force (N)")
     ax[2].legend(["x", "y", "z"], fontsize=8)
     ax[2].set_xlabel("time (s)")
-    ax[0].set_title(title)
+    for name, te in events:
+        for a in ax:
+            a.axvline(te, color="0.4", lw=0.6, ls=":")
+        ax[0].annotate(name, (te, 1.0), xycoords=("data", "axes fraction"), fontsize=7, va="bottom", ha="center")
+    ax[0].set_title(title, pad=14 if events else None)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

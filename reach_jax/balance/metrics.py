@@ -11,11 +11,13 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from reach_jax.balance.model import BalanceModelSpec
 from reach_jax.balance.scenario import Scenario
 from reach_jax.balance.trace import Trace
 from reach_jax.balance.zmp import MIN_NORMAL_FORCE
+from reach_jax.errors import InvalidParameterError
 
 
 @jax.tree_util.register_dataclass
@@ -143,3 +145,35 @@ def as_dict(o: Outcome) -> dict:
         "max_slip_m": f(o.max_slip),
         "slipped": bool(o.slipped),
     }
+
+
+def event_responses(t, zmp, events, end: float, band: float = 0.003, tail: float = 1.0) -> list[dict]:
+    """How the ZMP answers each event of a timeline (e.g. :data:`~reach_jax.balance.scenario.FIG15_EVENTS`).
+
+    One lane, on the host: ``t`` (T,) s and ``zmp`` (T, 2) m of a :class:`~reach_jax.balance.trace.Trace`;
+    ``events`` a sequence of (name, time s); ``end`` (s) closes the last window. The window of an event runs
+    to the next event. Per event: ``peak_m`` the largest ‖ZMP‖ in the window and ``t_peak_s`` its delay;
+    ``settled_s`` the delay after which ‖ZMP‖ stays within ``band`` m to the window's end (NaN where it is
+    outside at the end: it did not return); ``final_m`` ‖mean ZMP‖ over the window's last ``tail`` s.
+    """
+    t, zmp = np.asarray(t, np.float64), np.asarray(zmp, np.float64)
+    norm = np.linalg.norm(zmp, axis=-1)
+    times = [float(e[1]) for e in events] + [float(end)]
+    out = []
+    for (name, t0), t1 in zip(events, times[1:]):
+        w = (t >= t0) & (t < t1)
+        if not np.any(w):
+            raise InvalidParameterError(f"event {name!r} at {t0} s: no sample in its window [{t0}, {t1}) s")
+        tw, nw = t[w], norm[w]
+        k = int(np.nanargmax(np.where(np.isfinite(nw), nw, -np.inf)))
+        outside = np.flatnonzero(~(nw <= band))
+        if outside.size == 0:
+            settled = 0.0
+        elif outside[-1] == nw.size - 1:
+            settled = float("nan")
+        else:
+            settled = float(tw[outside[-1] + 1] - t0)
+        last = w & (t >= t1 - tail)
+        out.append({"event": name, "t_s": float(t0), "peak_m": float(nw[k]), "t_peak_s": float(tw[k] - t0),
+                    "settled_s": settled, "final_m": float(np.linalg.norm(np.mean(zmp[last], axis=0)))})  # fmt: skip
+    return out

@@ -115,7 +115,8 @@ def scenario(
 
 
 def preset(name: str, mass: float = 5.0, force: float = 60.0, t0: float | None = None) -> Scenario:
-    """A named scenario: ``push``, ``collision``, ``lift``, ``release`` or ``lift-release``.
+    """A named scenario: ``push``, ``collision``, ``lift``, ``release``, ``lift-release`` or ``fig15``
+    (:func:`fig15`: a grasp force of ``force`` / 6, 10 N at the default; ``t0`` ignored).
 
     ``mass`` (kg) is the payload of lift/release, ``force`` (N) the magnitude of
     push/collision (applied forward, +x, at the hand), ``t0`` (s) the onset of
@@ -134,10 +135,33 @@ def preset(name: str, mass: float = 5.0, force: float = 60.0, t0: float | None =
         return scenario(payload_mass=mass, lift_t0=0.0, lift_duration=0.5, release_t=t0)
     if name == "lift-release":
         return scenario(payload_mass=mass, lift_t0=t0, lift_duration=0.5, release_t=t0 + 2.0)
+    if name == "fig15":
+        return fig15(mass=mass, grasp_force=force / 6)
     raise UnknownNameError(f"unknown scenario {name!r}: expected one of {PRESETS}")
 
 
-PRESETS = ("push", "collision", "lift", "release", "lift-release")
+PRESETS = ("push", "collision", "lift", "release", "lift-release", "fig15")
+
+FIG15_EVENTS = (("grasp", 12.0), ("lift", 20.0), ("lifted", 27.0), ("release", 37.0))
+"""The events of the paper's Fig. 15 experiment (§4.2), name and time (s): the hand reaches the debris and grasps
+it at 12 s, takes its weight from 20 s (an assumed start: the paper gives the end only), has lifted it completely
+at 27 s, and releases it at 37 s."""
+
+FIG15_DURATION = 45.0
+"""Length (s) of the Fig. 15 timeline: 8 s after the release."""
+
+
+def fig15(mass: float = 3.0, grasp_force: float = 10.0) -> Scenario:
+    """The paper's Fig. 15 timeline (:data:`FIG15_EVENTS`) as one scenario.
+
+    From the grasp until the lift starts, the grasp presses on the hand with ``grasp_force`` N backward (−x:
+    the paper's "unknown external forces ... because of the grasping power"); the debris' weight, ``mass``
+    kg, is taken in linearly until it is lifted completely, carried, and released at once.
+    """
+    (_, t_grasp), (_, t_lift), (_, t_lifted), (_, t_release) = FIG15_EVENTS
+    return scenario(contact_force=(-grasp_force, 0.0, 0.0), contact_t0=t_grasp, contact_t1=t_lift,
+                    payload_mass=mass, lift_t0=t_lift, lift_duration=t_lifted - t_lift,
+                    release_t=t_release)  # fmt: skip
 
 
 def stack(scenarios) -> Scenario:
