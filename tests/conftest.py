@@ -1,6 +1,7 @@
 """Shared fixtures. x64 is enabled for the whole session so oracle tests can run in float64;
 float32 tests pass float32 arrays explicitly (reach_jax picks the dtype from its inputs)."""
 
+import gc
 import os
 import sys
 from ctypes.util import find_library
@@ -21,6 +22,33 @@ import reach_jax as rj  # noqa: E402
 
 SMALL_DISTANCES = tuple(np.round(np.arange(0.30, 0.7401, 0.04), 4).tolist())
 SMALL_ANGLES = tuple(np.deg2rad([-60.0, 0.0, 60.0]).tolist())
+
+
+MAP_BUDGET = 30_000
+"""Memory maps a test process may hold before its compiled programs are dropped (Linux caps a process at
+``vm.max_map_count``, 65,530 by default)."""
+
+
+def _memory_maps() -> int | None:
+    try:
+        with open("/proc/self/maps") as f:
+            return sum(1 for _ in f)
+    except OSError:  # not Linux
+        return None
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _bounded_memory_maps():
+    """Drop JAX's compiled programs after a test module once the process holds more than :data:`MAP_BUDGET`
+    memory maps. Each XLA CPU executable keeps about six maps for as long as JAX caches it, and an xdist
+    worker runs hundreds of modules: one had 39,000 maps when the next big compile (the humanoid tuner's
+    float64 forward-mode program) hit the kernel's 65,530 and XLA aborted the worker ("Fatal Python error:
+    Aborted" in backend_compile_and_load, twice in CI-like runs). Programs a later module needs compile again."""
+    yield
+    n = _memory_maps()
+    if n is not None and n > MAP_BUDGET:
+        jax.clear_caches()
+        gc.collect()
 
 
 @pytest.fixture(scope="session")

@@ -40,8 +40,8 @@ def test_window_loss_directional_derivative_matches_finite_differences():
     args = (sim, mx, f64(keys.qpos), f64(ff), f64(xy), f64(masses), u_max, w)
     # one compiled function serves both sides (the compile is most of this test's time): the primal and the
     # forward-mode tangent of the loss with the prefix held at ``prefix``. Compiled by ``_mjx.jit``, as the tuner's
-    # own gradient is: its factorisations inline, no LAPACK kernel (under a plain jax.jit this program carries 33
-    # LAPACK calls, and twice in the full suite on 2 cores the worker aborted while it ran)
+    # own gradient is (its factorisations inline). Its compile is the biggest of the suite: where a worker already
+    # held ~40,000 memory maps it crossed the kernel's limit and XLA aborted (tests/conftest.py, MAP_BUDGET)
     jvp = _mjx.jit(lambda th, prefix, v: jax.jvp(lambda t: ht.loss(t, *args, prefix_theta=prefix), (th,), (v,)))
     v = jnp.asarray(np.random.default_rng(0).normal(size=12))
     _, dv = jvp(theta, theta, v)
