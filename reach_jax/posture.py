@@ -140,7 +140,7 @@ def kkt_residual(
 ) -> jax.Array:
     """h(Q) of eq. 2.9 for Q = (θ1, θ2, θ3, λ): (4,) = (∇f − λ∇g, g), one hand, the displacement objective
     (2.17), no bound active: :func:`kkt_rows` for that case."""
-    data = (target[None], jnp.reshape(l0, (1,)), theta0, weights, 0.0, robot)
+    data = (jnp.asarray(target)[None], jnp.reshape(l0, (1,)), jnp.asarray(theta0), jnp.asarray(weights), 0.0, robot)
     return kkt_rows(Q, jnp.zeros(3, jnp.int8), data, (hand,), (1.0, 0.0, None))
 
 
