@@ -23,6 +23,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
@@ -31,6 +33,9 @@ from reach_jax.balance.plant import GRAVITY, PendulumParams, from_identified, pe
 from reach_jax.errors import InvalidParameterError
 
 import_mjx = _mjx.mjx  # the one place mujoco.mjx is imported (keeps --json stdout clean)
+
+BASE_MASS = 0.2
+"""Mass of the base that carries the feet and the body's hinges, kg: above the soles' sensors, as the body is."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,7 +168,7 @@ def balance_mjcf(spec: BalanceModelSpec) -> str:
     <geom name="floor" type="plane" size="3 3 0.1" rgba="0.8 0.8 0.8 1"/>
     <body name="base" pos="0 0 0">
       <freejoint name="root"/>
-      <inertial pos="0 0 0.02" mass="0.2" diaginertia="0.001 0.001 0.001"/>
+      <inertial pos="0 0 0.02" mass="{BASE_MASS}" diaginertia="0.001 0.001 0.001"/>
 {foot("foot_r", -0.5 * spec.stance_width)}
 {foot("foot_l", 0.5 * spec.stance_width)}
       <body name="body" pos="0 0 0">
@@ -254,3 +259,71 @@ def make_sim(spec: BalanceModelSpec | None = None) -> BalanceSim:
         corner_sites=corners,
         corner_z0=d.site_xpos[list(corners), 2].copy(),
     )
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PlantScale:
+    """Factors on the true plant's body mass m, ankle stiffness K and damping b (eq. 3.1), against the spec's.
+
+    The controller keeps the nominal model it was designed on; the simulated plant is the scaled one
+    (:func:`scaled_model`): a wrong plant. Leaves: ``mass`` (), ``stiffness`` (2,), ``damping`` (2,)
+    (sagittal, lateral); a leading batch axis for one plant per lane.
+    """
+
+    mass: jax.Array
+    stiffness: jax.Array
+    damping: jax.Array
+
+    @staticmethod
+    def nominal(dtype=jnp.float32) -> PlantScale:
+        return PlantScale(mass=jnp.ones((), dtype), stiffness=jnp.ones(2, dtype), damping=jnp.ones(2, dtype))
+
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        return tuple(np.shape(self.mass))
+
+
+def scaled_model(sim: BalanceSim, mx, scale: PlantScale):
+    """``mx`` (the MJX model of ``sim``) with the body's mass and inertia times ``scale.mass``, the ankle servos'
+    gain K times ``scale.stiffness`` and the hinges' damping b times ``scale.damping``. Pure; vmap over ``scale``.
+
+    What MuJoCo derives from the masses when it compiles a model (the constraint solver's inverse weights,
+    ``body_invweight0``) keeps the nominal values: the contacts' softness moves by the order of the mass
+    change (the C MuJoCo check in ``tests/balance/test_robustness.py`` bounds what that changes).
+    """
+    m = sim.mj_model
+    hinge = [int(m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in ("pitch", "roll")]
+    servo = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in ("u_pitch", "u_roll")]
+    b, dt = sim.body_id, mx.body_mass.dtype
+    k = jnp.asarray(scale.stiffness, dt)
+    gain = mx.actuator_gainprm.at[jnp.asarray(servo), 0].multiply(k)
+    bias = mx.actuator_biasprm.at[jnp.asarray(servo), 1].multiply(k)  # a position servo: bias = (0, -kp, -kv)
+    return mx.replace(
+        body_mass=mx.body_mass.at[b].multiply(jnp.asarray(scale.mass, dt)),
+        body_inertia=mx.body_inertia.at[b].multiply(jnp.asarray(scale.mass, dt)),
+        actuator_gainprm=gain,
+        actuator_biasprm=bias,
+        dof_damping=mx.dof_damping.at[jnp.asarray(hinge)].multiply(jnp.asarray(scale.damping, dt)),
+    )
+
+
+def scaled_plants(spec: BalanceModelSpec, scale: PlantScale) -> tuple[PendulumParams, PendulumParams]:
+    """The eq. 3.1 parameters of the scaled plant, sagittal and lateral. Pure (traced ``scale`` allowed)."""
+    return tuple(
+        PendulumParams(
+            K=spec.K[i] * scale.stiffness[..., i],
+            b=spec.b[i] * scale.damping[..., i],
+            m=spec.m * scale.mass,
+            l=jnp.asarray(spec.l),
+            g=jnp.asarray(spec.g),
+        )  # fmt: skip
+        for i in (0, 1)
+    )
+
+
+def scaled_spec(spec: BalanceModelSpec, scale: PlantScale) -> BalanceModelSpec:
+    """The spec of the scaled plant, for C MuJoCo (one unbatched ``scale``)."""
+    s = jax.tree.map(lambda x: np.asarray(x, float), scale)
+    k, b = (tuple(float(v) for v in np.multiply(base, f)) for base, f in ((spec.K, s.stiffness), (spec.b, s.damping)))
+    return dataclasses.replace(spec, m=spec.m * float(s.mass), body_inertia=spec.body_inertia * float(s.mass), K=k, b=b)

@@ -30,7 +30,7 @@ from reach_jax._util import sharding
 from reach_jax._util.linalg import full_precision
 from reach_jax._util.sharding import Devices
 from reach_jax.balance.controller import ControllerGains, ControllerState, controller_step, validate_gains
-from reach_jax.balance.model import BalanceSim, import_mjx
+from reach_jax.balance.model import BalanceSim, PlantScale, import_mjx, scaled_model
 from reach_jax.balance.plant import StateSpace, discretize, state_space
 from reach_jax.balance.scenario import Scenario, hand_force
 from reach_jax.balance.trace import Trace
@@ -120,8 +120,14 @@ def rollout_one(
 
 
 @functools.partial(_mjx.jit, static_argnames=("sim", "n_ticks", "decimation"))
-def _rollout_batch(sim, mx, controller, scenarios, n_ticks, decimation):
-    return jax.vmap(lambda s: rollout_one(sim, mx, controller, s, n_ticks, decimation))(scenarios)
+def _rollout_batch(sim, mx, controller, scenarios, n_ticks, decimation, plants=None):
+    if plants is None:
+        return jax.vmap(lambda s: rollout_one(sim, mx, controller, s, n_ticks, decimation))(scenarios)
+
+    def one(s, p):  # the lane's own (wrong) plant; the controller keeps its nominal model
+        return rollout_one(sim, scaled_model(sim, mx, p), controller, s, n_ticks, decimation)
+
+    return jax.vmap(one)(scenarios, plants)
 
 
 def canonical_scenarios(s: Scenario, dtype) -> Scenario:
@@ -161,6 +167,7 @@ def rollout(
     decimation: int = DECIMATION,
     chunk: int | None | str = "auto",
     devices: Devices = None,
+    plants: PlantScale | None = None,
 ) -> Trace:
     """Roll out a batch of scenarios (leading axis of ``scenarios``) for ``duration`` seconds.
 
@@ -171,7 +178,9 @@ def rollout(
     padded by repeating its final lane, the padding dropped); ``chunk=None``
     runs the whole batch in one call; ``"auto"`` chunks on the CPU only (:data:`CHUNK`).
     ``devices`` splits each call's lanes over several devices (:mod:`reach_jax._util.sharding`; ``chunk``
-    then counts lanes per call over all devices).
+    then counts lanes per call over all devices). ``plants``: one :class:`~reach_jax.balance.model.PlantScale`
+    per scenario (same batch shape): each lane simulates its own scaled plant while the controller keeps the
+    nominal model it was designed on (:mod:`reach_jax.balance.robustness`).
     """
     sharding.resolve_devices(devices)
     if not isinstance(decimation, int) or decimation < 1:
@@ -183,27 +192,39 @@ def rollout(
     dtype = sim.mjx_model.opt.timestep.dtype
     controller = jax.tree.map(lambda x: jnp.asarray(np.asarray(x), dtype), controller)
     scenarios = canonical_scenarios(scenarios, dtype)
+    if plants is not None:
+        if plants.batch_shape != batch:
+            raise ShapeError(f"plants have batch shape {plants.batch_shape}, the scenarios {batch}: one plant per lane")
+        plants = jax.tree.map(lambda x: jnp.asarray(np.asarray(x), dtype), plants)
+        if not all(bool(jnp.all(jnp.isfinite(x) & (x > 0))) for x in jax.tree.leaves(plants)):
+            raise InvalidParameterError("plant scales must be finite and positive")
     single = len(batch) == 0
     if single:
         scenarios = jax.tree.map(lambda x: x[None], scenarios)
+        plants = None if plants is None else jax.tree.map(lambda x: x[None], plants)
     chunk = resolve_chunk(chunk)
     n_ticks = n_ticks_for(sim, duration, decimation)
     n = scenarios.batch_shape[0]
 
-    def batch(part):
-        run = lambda s, mx, c: _rollout_batch(sim, mx, c, s, n_ticks, decimation)  # noqa: E731
+    def batch(part, plant):
+        if plant is None:
+            run = lambda s, mx, c: _rollout_batch(sim, mx, c, s, n_ticks, decimation)  # noqa: E731
+            lanes = [part]
+        else:
+            run = lambda s, p, mx, c: _rollout_batch(sim, mx, c, s, n_ticks, decimation, p)  # noqa: E731
+            lanes = [part, plant]
         with _mjx.inline_lapack():  # also when sharding.call wraps it in a jit of its own (devices=)
-            return sharding.call(run, [part], [sim.mjx_model, controller], devices)
+            return sharding.call(run, lanes, [sim.mjx_model, controller], devices)
 
     if chunk is None or n <= chunk:
-        traj = batch(scenarios)
+        traj = batch(scenarios, plants)
     else:
         pad = (-n) % chunk
         idx = np.concatenate([np.arange(n), np.full(pad, n - 1)])
         parts = []
         for start in range(0, n + pad, chunk):
             sl = idx[start : start + chunk]
-            part = jax.tree.map(lambda x, sl=sl: x[sl], scenarios)
-            parts.append(batch(part))
+            take = lambda tree, sl=sl: None if tree is None else jax.tree.map(lambda x: x[sl], tree)  # noqa: E731
+            parts.append(batch(take(scenarios), take(plants)))
         traj = jax.tree.map(lambda *xs: jnp.concatenate(xs)[:n], *parts)
     return jax.tree.map(lambda x: x[0], traj) if single else traj

@@ -32,7 +32,7 @@ from reach_jax._util.progress import progress_bar
 from reach_jax.balance.controller import ControllerGains, DesignParams, design_gains
 from reach_jax.balance.design import lqr_integral
 from reach_jax.balance.metrics import outcomes
-from reach_jax.balance.model import BalanceSim
+from reach_jax.balance.model import BalanceSim, PlantScale, scaled_model, scaled_plants
 from reach_jax.balance.plant import identified_fit
 from reach_jax.balance.presets import named_controller, pole_design
 from reach_jax.balance.rollout import (
@@ -91,32 +91,43 @@ def scenario_loss(traj: Trace, sim: BalanceSim, w: LossWeights = LossWeights()) 
 
 
 @full_precision
-def closed_loop_matrix(pd, K, L, kp, ki) -> jax.Array:
+def closed_loop_matrix(pd, K, L, kp, ki, plant=None) -> jax.Array:
     """The (6, 6) linear closed loop of one plane: state [x (2), x̂ (2), z, u_prev], as the rollout runs it.
 
-    y_k = C x_k + D u_{k−1}; u_k = −k_p y_k − k_i z_k − K x̂_k (unsaturated);
-    x' = A x + B u; x̂' = A x̂ + B u + L C (x − x̂); z' = z + dt·y; u_prev' = u.
+    The controller's model is ``pd``; the plant it runs on is ``plant`` (default ``pd``: the model is right;
+    another discrete plant of the same sample time: a wrong model, as :mod:`reach_jax.balance.robustness`
+    studies). With the plant (A', B', C', D'):
+
+    y_k = C' x_k + D' u_{k−1}; u_k = −k_p y_k − k_i z_k − K x̂_k (unsaturated);
+    x' = A' x + B' u; x̂' = A x̂ + B u + L (y − C x̂ − D u_{k−1}); z' = z + dt·y; u_prev' = u.
     """
     A, B, C, D, dt = pd.A, pd.B, pd.C, pd.D, pd.dt
+    At, Bt, Ct, Dt = (pd.A, pd.B, pd.C, pd.D) if plant is None else (plant.A, plant.B, plant.C, plant.D)
     z2 = jnp.zeros((2,), A.dtype)
+    z1 = jnp.zeros((1,), A.dtype)
     # u_k as a row over the state
-    y_row = jnp.concatenate([C, z2, jnp.zeros((1,), A.dtype), D[None]])
-    u_row = -kp * y_row + jnp.concatenate([z2, -K, -ki[None], jnp.zeros((1,), A.dtype)])
-    top = jnp.concatenate([A, jnp.zeros((2, 4), A.dtype)], axis=1) + jnp.outer(B, u_row)
-    LC = jnp.outer(L, C)
-    mid = jnp.concatenate([LC, A - LC, jnp.zeros((2, 2), A.dtype)], axis=1) + jnp.outer(B, u_row)
+    y_row = jnp.concatenate([Ct, z2, z1, Dt[None]])
+    u_row = -kp * y_row + jnp.concatenate([z2, -K, -ki[None], z1])
+    top = jnp.concatenate([At, jnp.zeros((2, 4), A.dtype)], axis=1) + jnp.outer(Bt, u_row)
+    col = jnp.zeros((2, 1), A.dtype)
+    innov = jnp.concatenate([jnp.outer(L, Ct), -jnp.outer(L, C), col, (L * (Dt - D))[:, None]], axis=1)
+    mid = jnp.concatenate([jnp.zeros((2, 2), A.dtype), A, jnp.zeros((2, 2), A.dtype)], axis=1) + innov
+    mid = mid + jnp.outer(B, u_row)
     zrow = dt * y_row + jnp.zeros((6,), A.dtype).at[4].set(1.0)
     return jnp.concatenate([top, mid, zrow[None], u_row[None]], axis=0)
 
 
 @full_precision
-def closed_loop_decay_rate(pd, K, L, kp, ki, log2_n: int = 12) -> jax.Array:
+def closed_loop_decay_rate(pd, K, L, kp, ki, log2_n: int = 12, plant=None) -> jax.Array:
     """Slowest decay rate (s⁻¹) of :func:`closed_loop_matrix`: −log ρ / dt, ρ ≈ ‖M^N‖^{1/N}, N = 2^log2_n.
+    ``plant``: the discrete plant the controller runs on, when it is not its model ``pd``.
 
     Repeated squaring with renormalisation (no eigen-decomposition), so it is
-    smooth and differentiable; negative when the linear closed loop is unstable.
+    smooth and differentiable; negative when the linear closed loop is unstable. Conservative: ‖M^N‖ ≥ ρ(M)^N,
+    so it never exceeds the eigenvalues' rate, short of it by the log of the loop's transient gain over N ticks.
     """
-    M = closed_loop_matrix(pd, K, L, kp, ki)
+    M = closed_loop_matrix(pd, K, L, kp, ki, plant)
+    M = M.at[4, 4].set(jnp.where(ki == 0, 0.0, M[4, 4]))  # an unused integrator (k_i = 0) is no mode of the loop
     log_norm = jnp.zeros((), M.dtype)
     for i in range(log2_n):
         nrm = jnp.linalg.norm(M)
@@ -200,20 +211,40 @@ def params_to_design(theta: jax.Array, u_max: jax.Array) -> DesignParams:
 
 
 @full_precision
-def batch_loss(theta, sim, mx, scenarios, n_ticks, decimation, u_max, weights):
-    """Mean tuning loss over a batch of scenarios for log-design ``theta`` (12,). Pure."""
+def batch_loss(theta, sim, mx, scenarios, n_ticks, decimation, u_max, weights, plants=None):
+    """Mean tuning loss over a batch of scenarios for log-design ``theta`` (12,). Pure. ``plants``: one
+    :class:`~reach_jax.balance.model.PlantScale` per scenario, the plant that lane simulates (the design stays
+    on the nominal model): tuning over perturbed plants, domain randomisation by gradient."""
     pd = controller_plant(sim, decimation)
     gains = design_gains(pd, params_to_design(theta, u_max))
     ctrl = BalanceController(pd, gains)
-    losses = jax.vmap(lambda s: scenario_loss(rollout_one(sim, mx, ctrl, s, n_ticks, decimation), sim, weights))(
-        scenarios
+
+    def one(s, p):
+        m = mx if p is None else scaled_model(sim, mx, p)
+        return scenario_loss(rollout_one(sim, m, ctrl, s, n_ticks, decimation), sim, weights)
+
+    losses = jax.vmap(one)(scenarios, plants)
+    if plants is None:
+        rate = jax.vmap(closed_loop_decay_rate)(pd, gains.K, gains.L, gains.kp, gains.ki)
+        return jnp.mean(losses) + weights.stability * jnp.sum(jax.nn.relu(weights.min_decay - rate) ** 2)
+    rate = jax.vmap(lambda p: true_decay_rates(sim, ctrl, p, decimation))(plants)  # (lanes, 2): every lane's plant
+    return jnp.mean(losses) + weights.stability * jnp.mean(jnp.sum(jax.nn.relu(weights.min_decay - rate) ** 2, -1))
+
+
+@full_precision
+def true_decay_rates(sim: BalanceSim, controller: BalanceController, plant: PlantScale, decimation: int = DECIMATION):
+    """(2,) slowest decay rate (s⁻¹, per plane; negative: unstable) of the linear loop of ``controller`` (its own
+    nominal model) running on the scaled ``plant``. Pure; vmap over ``plant``."""
+    true = controller_plant(sim, decimation, spec_plants=scaled_plants(sim.spec, plant))
+    g = controller.gains
+    pd = controller.plant_d
+    return jax.vmap(lambda m, t, K, L, kp, ki: closed_loop_decay_rate(m, K, L, kp, ki, plant=t))(
+        pd, true, g.K, g.L, g.kp, g.ki
     )
-    rate = jax.vmap(closed_loop_decay_rate)(pd, gains.K, gains.L, gains.kp, gains.ki)
-    return jnp.mean(losses) + weights.stability * jnp.sum(jax.nn.relu(weights.min_decay - rate) ** 2)
 
 
-def _value_and_grad_fwd(theta, sim, mx, scenarios, n_ticks, decimation, u_max, weights):
-    f = lambda th: batch_loss(th, sim, mx, scenarios, n_ticks, decimation, u_max, weights)  # noqa: E731
+def _value_and_grad_fwd(theta, sim, mx, scenarios, n_ticks, decimation, u_max, weights, plants=None):
+    f = lambda th: batch_loss(th, sim, mx, scenarios, n_ticks, decimation, u_max, weights, plants)  # noqa: E731
     g, v = jax.jacfwd(lambda th: (f(th), f(th)), has_aux=True)(theta)
     return v, g
 
@@ -246,6 +277,7 @@ def tune(
     decimation: int = DECIMATION,
     weights: LossWeights = LossWeights(),
     progress: bool = True,
+    plants: PlantScale | None = None,
 ) -> TuneResult:
     """Tune the pole-placement design by adam (optax) on the mean loss over ``train`` scenarios.
 
@@ -253,7 +285,8 @@ def tune(
     all stay positive, projected onto :data:`BOUNDS` after each step; updates
     are clipped by global norm ``clip``. The best
     iterate (lowest training loss seen) is returned, so a noisy last step
-    never makes the result worse than the start.
+    never makes the result worse than the start. ``plants`` (one per training scenario): each lane simulates
+    its own scaled plant (:func:`batch_loss`), so the gains are tuned for a family of wrong plants.
     """
     if steps < 1:
         raise InvalidParameterError(f"steps={steps!r} must be at least 1")
@@ -267,13 +300,18 @@ def tune(
     lo = jnp.log(jnp.asarray([BOUNDS[f][0] for f in TUNED for _ in range(2)], dtype))
     hi = jnp.log(jnp.asarray([BOUNDS[f][1] for f in TUNED for _ in range(2)], dtype))
     theta = jnp.clip(theta, lo, hi)
-    args = (sim, sim.mjx_model, train, n_ticks, decimation, u_max, weights)
+    if plants is not None:
+        if plants.batch_shape != train.batch_shape:
+            raise InvalidParameterError(f"plants {plants.batch_shape} and train {train.batch_shape}: one per lane")
+        plants = jax.tree.map(lambda x: jnp.asarray(np.asarray(x), dtype), plants)
+    args = (sim, sim.mjx_model, train, n_ticks, decimation, u_max, weights, plants)
     t0 = time.perf_counter()
     compiled = _value_and_grad.lower(theta, *args).compile()
     t_compile = time.perf_counter() - t0
     best, history, seconds = descend(
-        lambda th: compiled(th, sim.mjx_model, train, u_max), theta, opt, lo, hi, steps, "tuning gains", progress
-    )
+        lambda th: compiled(th, sim.mjx_model, train, u_max, plants), theta, opt, lo, hi, steps, "tuning gains",
+        progress,
+    )  # fmt: skip
     design = params_to_design(best, u_max)
     controller = design_controller(sim, design, decimation)
     return TuneResult(design=design, history=history, seconds=seconds, compile_seconds=t_compile, controller=controller)
