@@ -14,6 +14,9 @@ SCENARIOS = ("push", "collision", "lift", "release", "lift-release", "fig15")
 """``reach_jax.balance.scenario.PRESETS``, spelled out so that building the parser imports no JAX."""
 CONTROLLERS = ("paper", "lqr", "open-loop")
 """``reach_jax.balance.tune.BASELINES``, spelled out so that building the parser imports no JAX."""
+MC_CONTROLLERS = ("open-loop", "pi", "damping", "paper", "lqr")
+"""What ``--monte-carlo`` compares: ``reach_jax.balance.presets.CONTROLLERS``, spelled out likewise."""
+MAX_LANES = 10_000_000
 MAX_DURATION = 3600.0
 """Longest simulated horizon accepted (s): 9·10⁵ control ticks."""
 
@@ -28,9 +31,15 @@ def add_parsers(sub) -> None:
     b.add_argument("--controller", choices=CONTROLLERS, default="paper",
                    help="baseline controller (default paper; ignored with --gains)")  # fmt: skip
     b.add_argument("--gains", type=pathlib.Path, help="gains JSON written by `reach-jax tune --out`")
-    b.add_argument("--noise", type=float, default=0.0, help="ZMP sensor noise (std, m)")
-    b.add_argument("--plot", type=pathlib.Path, help="save the ZMP, COM reference and hand force to this image")
+    b.add_argument("--noise", type=float, help="ZMP sensor noise (std, m; default 0, 0.002 with --monte-carlo)")
+    b.add_argument("--plot", type=pathlib.Path, help="save the ZMP, COM reference and hand force to this image "
+                   "(--monte-carlo: the distribution of support margins per controller)")  # fmt: skip
     b.add_argument("--json", action="store_true", help="print JSON")
+    b.add_argument("--monte-carlo", type=int, metavar="N",
+                   help="instead of one scenario: N random pushes, collisions, lifts and releases on plants "
+                        "whose m, K, b are off by up to --spread, for every controller (and --gains)")  # fmt: skip
+    b.add_argument("--spread", type=float, default=0.3, help="--monte-carlo: plant factors in 1 ± spread (default 0.3)")
+    b.add_argument("--seed", type=int, default=0, help="--monte-carlo: seed of the scenarios and plants")
 
     t = sub.add_parser("tune", help="tune the balance gains by gradient through the MJX rollout (optax adam)")
     t.add_argument("--steps", type=int, default=20, help="adam steps, at least 1 (default 20)")
@@ -128,8 +137,12 @@ def balance(args) -> int:
 
     from reach_jax.balance import metrics, model, scenario
 
+    if args.noise is None:
+        args.noise = 0.002 if args.monte_carlo is not None else 0.0
     if not (math.isfinite(args.noise) and args.noise >= 0):
         raise InvalidParameterError(f"--noise {args.noise:g}: must be a finite ZMP noise std ≥ 0 m")
+    if args.monte_carlo is not None:
+        return monte_carlo(args)
     if not (0 < args.mass <= 50):
         raise InvalidParameterError(f"--mass {args.mass:g} kg must be in (0, 50]")
     if not math.isfinite(args.force):
@@ -166,6 +179,64 @@ def balance(args) -> int:
     if out["diverged"]:
         print("reach-jax: the simulation diverged (a non-finite state): no outcome is valid", file=sys.stderr)
         return 1
+    return 0
+
+
+def monte_carlo(args) -> int:
+    """``reach-jax balance --monte-carlo N``: :func:`reach_jax.balance.robustness.monte_carlo` from the command line."""
+    import jax
+
+    from reach_jax.balance import model, presets, robustness
+    from reach_jax.balance import tune as T
+    from reach_jax.balance.rollout import controller_plant
+
+    if not (1 <= args.monte_carlo <= MAX_LANES):
+        raise InvalidParameterError(f"--monte-carlo {args.monte_carlo}: must be a number of lanes in [1, {MAX_LANES}]")
+    if not (math.isfinite(args.spread) and 0 <= args.spread < 1):
+        raise InvalidParameterError(f"--spread {args.spread:g}: must be in [0, 1) (plant factors 1 ± spread)")
+    log = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
+    if args.scenario != "lift" or args.controller != "paper":
+        note("--monte-carlo draws its own scenarios and runs every controller: --scenario/--controller are ignored")
+    duration = 5.0 if args.duration is None else args.duration
+    _duration("--duration", duration)
+    sim = model.make_sim()
+    pd = controller_plant(sim)
+    design = T.paper_design(sim)
+    log(f"tuning the 'robust' design over 256 plants with m, K, b in 1 ± {args.spread:g} ...")
+    ctrls = {n: presets.named_controller(n, pd, design) for n in MC_CONTROLLERS if n != "lqr"}
+    ctrls["lqr"] = T.lqr_controller(sim)
+    # the paper's loop with its poles tuned by gradient to be stable over the plant box (other plants than the lanes')
+    box = robustness.random_plants(jax.random.fold_in(jax.random.key(args.seed), 1), 248, args.spread)
+    box = jax.tree.map(lambda a, b: jax.numpy.concatenate([a, b.astype(a.dtype)]), box,
+                       robustness.corner_plants(args.spread))  # fmt: skip
+    robust = robustness.robust_design(sim, box)[0]
+    ctrls["robust"] = presets.named_controller("paper", pd, robust)
+    if args.gains is not None:
+        name, ctrls_file = _controller(args, sim)
+        ctrls[name] = ctrls_file
+    log(f"{args.monte_carlo} random scenarios of {duration:g} s on plants with m, K, b in 1 ± {args.spread:g}, "
+        f"ZMP noise {args.noise:g} m; {len(ctrls)} controllers ...")  # fmt: skip
+    mc = robustness.monte_carlo(sim, ctrls, args.monte_carlo, jax.random.key(args.seed), spread=args.spread,
+                                duration=duration, noise_std=args.noise, progress=True)  # fmt: skip
+    out = mc.summary()
+    if args.plot is not None:
+        from reach_jax.plotting import plot_monte_carlo
+
+        plot_monte_carlo(mc, args.plot)
+        out["plot"] = str(args.plot)
+    if args.json:
+        print_json(out)
+        return 0
+    print(f"{out['within_ankle_limit']} of {out['lanes']} lanes within the ankle strategy's limit; "
+          f"{out['held_by_any']} held by some controller")  # fmt: skip
+    cols = ("held", "held %", "fails beyond limit", "fails within", "misses another holds", "median margin mm")
+    print(f"{'controller':>12} " + " ".join(f"{c:>20}" for c in cols))
+    for name, r in out["controllers"].items():
+        vals = (r["held"], 100 * r["held_share"], r["failures_beyond_limit"], r["failures_within_limit"],
+                r["misses_held_by_another"], 1e3 * r["median_min_margin_m"])  # fmt: skip
+        print(f"{name:>12} " + " ".join(f"{v:>20.4g}" for v in vals))
+    if args.plot is not None:
+        print(f"plot written to {args.plot}")
     return 0
 
 

@@ -162,6 +162,43 @@ def plot_balance(traj, sim, path, title: str, events=()) -> None:
     plt.close(fig)
 
 
+def plot_monte_carlo(mc, path) -> None:
+    """A :class:`~reach_jax.balance.robustness.MonteCarlo` study as a PNG: per controller, the lanes' smallest
+    support margin (a fall, −∞, drawn at the left edge) and the share held; lanes beyond the ankle strategy's limit
+    drawn apart."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(mc.held)
+    feasible = np.asarray(mc.limit.feasible)
+    floor = -0.05
+    fig, ax = plt.subplots(figsize=(8, 1.0 + 0.6 * len(names)))
+    rng = np.random.default_rng(0)
+    for i, name in enumerate(names):
+        m = np.asarray(mc.outcome[name].min_margin, float)
+        m = np.where(np.isfinite(m), np.maximum(m, floor), floor)
+        y = i + rng.uniform(-0.25, 0.25, m.shape)
+        h = np.asarray(mc.held[name])
+        ax.scatter(1e3 * m[h & feasible], y[h & feasible], s=4, c="tab:green", label="held" if i == 0 else None)
+        ax.scatter(1e3 * m[~h & feasible], y[~h & feasible], s=6, c="tab:red",
+                   label="not held, within the ankle limit" if i == 0 else None)  # fmt: skip
+        ax.scatter(1e3 * m[~feasible], y[~feasible], s=6, c="0.5", marker="x",
+                   label="beyond the ankle limit" if i == 0 else None)  # fmt: skip
+        ax.annotate(f"{100 * h.mean():.1f} % held", (1.0, i), xycoords=("axes fraction", "data"), fontsize=8,
+                    xytext=(4, 0), textcoords="offset points", va="center")  # fmt: skip
+    ax.axvline(0, color="k", lw=0.6)
+    ax.set_xlim(left=1e3 * floor - 5)
+    ax.set_yticks(range(len(names)), names)
+    ax.set_xlabel(f"smallest ZMP margin inside the soles (mm; falls and margins below {1e3 * floor:g} at the left)")
+    ax.set_title(f"{mc.n} random disturbances on plants with m, K, b in 1 ± {mc.spread:g}")
+    ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0, 1.08), ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def plot_removal(res, path, lane: int = 0):
     """One lane of a :class:`~reach_jax.humanoid.removal.RemovalResult` (Fig. 15 b) as a PNG: the ZMP (x, y),
     its margin inside the support polygon, the box height and the grasp over time. Returns the path."""

@@ -158,13 +158,26 @@ def test_balance_second_call_loads_the_exported_program(capsys, monkeypatch):
     assert exports == []
 
 
+def test_balance_monte_carlo_json(capsys):
+    """--monte-carlo: JSON only on stdout, one row per controller, the counts adding up."""
+    rc, out, err = _run(capsys, "balance", "--monte-carlo", "3", "--duration", "0.4", "--json")
+    assert rc == 0, err
+    rec = json.loads(out)
+    assert rec["lanes"] == 3 and rec["spread"] == 0.3 and rec["noise_std_m"] == 0.002
+    assert list(rec["controllers"]) == ["open-loop", "pi", "damping", "paper", "lqr", "robust"]
+    for row in rec["controllers"].values():
+        assert row["held"] + row["failures_beyond_limit"] + row["failures_within_limit"] == 3
+    assert "random scenarios" in err
+
+
 def test_balance_choices_match_the_library():
     from reach_jax import _cli_balance
-    from reach_jax.balance import scenario
+    from reach_jax.balance import presets, scenario
     from reach_jax.balance import tune as T
 
     assert _cli_balance.SCENARIOS == scenario.PRESETS
     assert set(_cli_balance.CONTROLLERS) == set(T.BASELINES)
+    assert _cli_balance.MC_CONTROLLERS == presets.CONTROLLERS
 
 
 def test_humanoid_controller_choices_match_the_library():
@@ -186,6 +199,9 @@ def test_humanoid_controller_choices_match_the_library():
         (("balance", "--force", "inf"), "--force inf: must be a finite force"),
         (("balance", "--force", "nan"), "--force nan"),
         (("balance", "--noise", "-0.1"), "--noise"),
+        (("balance", "--monte-carlo", "0"), "--monte-carlo 0: must be a number of lanes"),
+        (("balance", "--monte-carlo", "4", "--spread", "1"), "--spread 1: must be in [0, 1)"),
+        (("balance", "--monte-carlo", "4", "--noise", "nan"), "--noise nan"),
         (("identify", "--f1", "1000"), "f0 < f1"),
         (("identify", "--f0", "5", "--f1", "4"), "need 0 < f0 < f1 < 125 Hz"),
         (("identify", "--f0", "0"), "need 0 < f0"),
