@@ -30,7 +30,7 @@ import numpy as np
 
 from reach_jax._util import mjx as _mjx
 from reach_jax.balance.plant import GRAVITY, PendulumParams, from_identified, pendulum
-from reach_jax.errors import InvalidParameterError
+from reach_jax.errors import InvalidParameterError, ShapeError
 
 import_mjx = _mjx.mjx  # the one place mujoco.mjx is imported (keeps --json stdout clean)
 
@@ -282,6 +282,21 @@ class PlantScale:
     @property
     def batch_shape(self) -> tuple[int, ...]:
         return tuple(np.shape(self.mass))
+
+
+def validate_plants(plants: PlantScale, batch: tuple[int, ...], dtype) -> PlantScale:
+    """``plants`` cast to ``dtype`` after checking one plant per lane of ``batch`` (mass batch, stiffness and damping
+    batch + (2,)) and finite, positive factors; raises :class:`~reach_jax.errors.ShapeError` or
+    :class:`~reach_jax.errors.InvalidParameterError`."""
+    want = {"mass": batch, "stiffness": (*batch, 2), "damping": (*batch, 2)}
+    for name, shape in want.items():
+        got = tuple(np.shape(getattr(plants, name)))
+        if got != shape:
+            raise ShapeError(f"plants.{name} has shape {got}, expected {shape}: one plant per lane of {batch}")
+    plants = jax.tree.map(lambda x: jnp.asarray(np.asarray(x), dtype), plants)
+    if not all(bool(jnp.all(jnp.isfinite(x) & (x > 0))) for x in jax.tree.leaves(plants)):
+        raise InvalidParameterError("plant scales must be finite and positive")
+    return plants
 
 
 def scaled_model(sim: BalanceSim, mx, scale: PlantScale):

@@ -13,9 +13,11 @@ in [lo, hi] exists iff the capture point's bounded solution can start at zero, i
     ∫_{t1}^∞ ω e^{−ω(s−t1)} (lo − d(s)) / κ(s) ds  ≤  0  ≤  ∫_{t1}^∞ ω e^{−ω(s−t1)} (hi − d(s)) / κ(s) ds,
 
 with ω = √(g/l), d(s) the hand force's own ZMP offset and κ(s) = m g / (m g − F_z(s)). The test is
-granted knowledge of the whole disturbance from its onset, so it is a necessary condition for any real
-(causal) controller: a lane it rejects is beyond the ankle strategy; a lane it accepts may still be beyond
-a causal one.
+granted knowledge of the whole disturbance from its onset, so within that model it is a necessary condition
+for any real (causal) controller: a lane it rejects is beyond the ankle strategy; a lane it accepts may still be
+beyond a causal one. The model's approximations (docs/derivations.md lists them): the hand fixed at its rest
+position, the base lumped with the body, and boundedness forever where a rollout is judged over its horizon
+(``MonteCarlo.summary`` counts lanes held beyond the limit; a nonzero count is one that ends before the fall).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from reach_jax._util.progress import progress_bar
 from reach_jax.balance import metrics
 from reach_jax.balance import tune as T
 from reach_jax.balance.controller import DesignParams, design_gains
-from reach_jax.balance.model import BASE_MASS, BalanceModelSpec, BalanceSim, PlantScale
+from reach_jax.balance.model import BASE_MASS, BalanceModelSpec, BalanceSim, PlantScale, scaled_plants
 from reach_jax.balance.rollout import DECIMATION, BalanceController, controller_plant, resolve_chunk, rollout
 from reach_jax.balance.scenario import Scenario, hand_force, random_scenarios
 from reach_jax.errors import InvalidParameterError
@@ -82,6 +84,7 @@ def ankle_limit(s: Scenario, spec: BalanceModelSpec, duration: float, dt: float 
     f = jax.vmap(lambda tt: hand_force(s, tt, spec.g))(t)  # (n, 3)
     mass = spec.m * (1.0 if scale is None else scale.mass) + BASE_MASS
     weight = mass * spec.g - f[:, 2]  # the load on the soles' sensors
+    weight = jnp.where(weight > 0, weight, jnp.nan)  # a hand that lifts the whole body: no ZMP, never feasible
     hx, hy, hz = spec.hand
     d = jnp.stack([hz * f[:, 0] - hx * f[:, 2], hz * f[:, 1] - hy * f[:, 2]], -1) / weight[:, None]
     kappa = (mass * spec.g / weight)[:, None]
@@ -100,6 +103,22 @@ def ankle_limit(s: Scenario, spec: BalanceModelSpec, duration: float, dt: float 
     slack = jnp.minimum(-integral(lo), integral(hi))
     slack = jnp.where(jnp.any(active), slack, jnp.minimum(-lo, hi))
     return AnkleLimit(feasible=jnp.all(slack >= 0), slack=slack, peak_offset=jnp.max(jnp.abs(d), axis=0))
+
+
+def loop_spectral_radius(sim: BalanceSim, controller: BalanceController, plants: PlantScale,
+                         decimation: int = DECIMATION) -> np.ndarray:  # fmt: skip
+    """(n, 2) spectral radius of the linear loop of ``controller`` (its nominal model) on each of ``plants`` (batched),
+    per plane, by numpy's eigenvalues: ≥ 1 is unstable. Eager, for reports; the differentiable (conservative)
+    counterpart is :func:`~reach_jax.balance.tune.true_decay_rates`. An unused integrator (k_i = 0) is left out."""
+    pd, g = controller.plant_d, controller.gains
+
+    def loops(scale):
+        true = controller_plant(sim, decimation, spec_plants=scaled_plants(sim.spec, scale))
+        M = jax.vmap(T.closed_loop_matrix)(pd, g.K, g.L, g.kp, g.ki, true)
+        return M.at[:, 4, 4].set(jnp.where(g.ki == 0, 0.0, M[:, 4, 4]))
+
+    M = np.asarray(_mjx.jit(jax.vmap(loops))(plants))
+    return np.max(np.abs(np.linalg.eigvals(M)), axis=-1)
 
 
 def robust_design(
@@ -194,6 +213,7 @@ class MonteCarlo:
                 "held_within_limit_share": float(h[feasible].mean()) if feasible.any() else None,
                 "failures_beyond_limit": int((fail & ~feasible).sum()),
                 "failures_within_limit": int((fail & feasible).sum()),
+                "held_beyond_limit": int((h & ~feasible).sum()),  # 0 unless the horizon ends before the fall
                 "misses_held_by_another": int((fail & anyone).sum()),
                 "median_min_margin_m": float(np.nanmedian(np.where(np.isfinite(self.outcome[name].min_margin),
                                                                    self.outcome[name].min_margin, np.nan))),
@@ -229,28 +249,34 @@ def monte_carlo(
         raise InvalidParameterError("monte_carlo needs at least one controller")
     if not (np.isfinite(noise_std) and noise_std >= 0):
         raise InvalidParameterError(f"noise_std={noise_std!r} must be a finite number ≥ 0 (m)")
+    if not (np.isfinite(duration) and duration > 0):
+        raise InvalidParameterError(f"duration={duration!r} must be a positive number of seconds")
+    if not (np.isfinite(max_mass) and max_mass >= 1 and np.isfinite(max_push) and max_push >= 0):
+        raise InvalidParameterError(f"max_mass={max_mass!r} kg must be ≥ 1 and max_push={max_push!r} N ≥ 0")
     k_s, k_p = jax.random.split(key)
     scen = random_scenarios(k_s, n, duration, max_mass=max_mass, max_push=max_push, noise_std=noise_std)
     plants = random_plants(k_p, n, spread)
-    limit = _mjx.jit(jax.vmap(lambda s, p: ankle_limit(s, sim.spec, duration, scale=p)))(scen, plants)
+    limit_of = _mjx.jit(jax.vmap(lambda s, p: ankle_limit(s, sim.spec, duration, scale=p)))
     if chunk == "auto":
         chunk = resolve_chunk("auto") or 4096  # CHUNK lanes on the CPU, 4096 elsewhere
     chunk = n if chunk is None else min(resolve_chunk(chunk), n)
     pad = (-n) % chunk
     idx = np.concatenate([np.arange(n), np.full(pad, n - 1)])
-    parts = {name: [] for name in controllers}
+    parts, limits = {name: [] for name in controllers}, []
     starts = list(range(0, n + pad, chunk))
     with progress_bar(len(starts) * len(controllers), "monte carlo", enabled=progress) as bar:
         for start in starts:
             sl = idx[start : start + chunk]
             s_part, p_part = (jax.tree.map(lambda x, sl=sl: x[sl], tree) for tree in (scen, plants))
+            limits.append(jax.tree.map(np.asarray, limit_of(s_part, p_part)))
             for name, c in controllers.items():
                 traj = rollout(sim, c, s_part, duration, chunk=None, plants=p_part)
                 parts[name].append(jax.tree.map(np.asarray, metrics.outcomes(traj, s_part, sim.spec)))
                 bar.advance()
-    outcome = {name: jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *ps) for name, ps in parts.items()}
+    cat = lambda ps: jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *ps)  # noqa: E731
+    outcome = {name: cat(ps) for name, ps in parts.items()}
     return MonteCarlo(
-        scenarios=scen, plants=plants, limit=jax.tree.map(np.asarray, limit), outcome=outcome,
+        scenarios=scen, plants=plants, limit=cat(limits), outcome=outcome,
         held={name: np.asarray(held(o)) for name, o in outcome.items()}, duration=float(duration),
         spread=float(spread), noise_std=float(noise_std),
     )  # fmt: skip

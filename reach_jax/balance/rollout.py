@@ -30,7 +30,7 @@ from reach_jax._util import sharding
 from reach_jax._util.linalg import full_precision
 from reach_jax._util.sharding import Devices
 from reach_jax.balance.controller import ControllerGains, ControllerState, controller_step, validate_gains
-from reach_jax.balance.model import BalanceSim, PlantScale, import_mjx, scaled_model
+from reach_jax.balance.model import BalanceSim, PlantScale, import_mjx, scaled_model, validate_plants
 from reach_jax.balance.plant import StateSpace, discretize, state_space
 from reach_jax.balance.scenario import Scenario, hand_force
 from reach_jax.balance.trace import Trace
@@ -193,11 +193,7 @@ def rollout(
     controller = jax.tree.map(lambda x: jnp.asarray(np.asarray(x), dtype), controller)
     scenarios = canonical_scenarios(scenarios, dtype)
     if plants is not None:
-        if plants.batch_shape != batch:
-            raise ShapeError(f"plants have batch shape {plants.batch_shape}, the scenarios {batch}: one plant per lane")
-        plants = jax.tree.map(lambda x: jnp.asarray(np.asarray(x), dtype), plants)
-        if not all(bool(jnp.all(jnp.isfinite(x) & (x > 0))) for x in jax.tree.leaves(plants)):
-            raise InvalidParameterError("plant scales must be finite and positive")
+        plants = validate_plants(plants, batch, dtype)
     single = len(batch) == 0
     if single:
         scenarios = jax.tree.map(lambda x: x[None], scenarios)

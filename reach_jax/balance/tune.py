@@ -32,7 +32,7 @@ from reach_jax._util.progress import progress_bar
 from reach_jax.balance.controller import ControllerGains, DesignParams, design_gains
 from reach_jax.balance.design import lqr_integral
 from reach_jax.balance.metrics import outcomes
-from reach_jax.balance.model import BalanceSim, PlantScale, scaled_model, scaled_plants
+from reach_jax.balance.model import BalanceSim, PlantScale, scaled_model, scaled_plants, validate_plants
 from reach_jax.balance.plant import identified_fit
 from reach_jax.balance.presets import named_controller, pole_design
 from reach_jax.balance.rollout import (
@@ -118,9 +118,11 @@ def closed_loop_matrix(pd, K, L, kp, ki, plant=None) -> jax.Array:
 
 
 @full_precision
-def closed_loop_decay_rate(pd, K, L, kp, ki, log2_n: int = 12, plant=None) -> jax.Array:
+def closed_loop_decay_rate(pd, K, L, kp, ki, log2_n: int = 12, *, plant=None) -> jax.Array:
     """Slowest decay rate (s⁻¹) of :func:`closed_loop_matrix`: −log ρ / dt, ρ ≈ ‖M^N‖^{1/N}, N = 2^log2_n.
-    ``plant``: the discrete plant the controller runs on, when it is not its model ``pd``.
+    ``plant``: the discrete plant the controller runs on, when it is not its model ``pd``. Where k_i = 0 the
+    integrator state feeds nothing back; its unit eigenvalue is left out (before 2026-12-18 it made such loops
+    read 0 s⁻¹, e.g. open loop and damping only).
 
     Repeated squaring with renormalisation (no eigen-decomposition), so it is
     smooth and differentiable; negative when the linear closed loop is unstable. Conservative: ‖M^N‖ ≥ ρ(M)^N,
@@ -301,9 +303,7 @@ def tune(
     hi = jnp.log(jnp.asarray([BOUNDS[f][1] for f in TUNED for _ in range(2)], dtype))
     theta = jnp.clip(theta, lo, hi)
     if plants is not None:
-        if plants.batch_shape != train.batch_shape:
-            raise InvalidParameterError(f"plants {plants.batch_shape} and train {train.batch_shape}: one per lane")
-        plants = jax.tree.map(lambda x: jnp.asarray(np.asarray(x), dtype), plants)
+        plants = validate_plants(plants, train.batch_shape, dtype)
     args = (sim, sim.mjx_model, train, n_ticks, decimation, u_max, weights, plants)
     t0 = time.perf_counter()
     compiled = _value_and_grad.lower(theta, *args).compile()

@@ -89,7 +89,7 @@ def test_ankle_limit_of_a_held_step_is_the_soles_extent(sim):
         edge = hi if frac > 0 else -lo
         f = frac * edge * weight / spec.hand[2]
         s = scenario.scenario(contact_force=(f, 0, 0), contact_t0=0.5, contact_t1=scenario.NEVER)
-        lim = _limit(sim, s)
+        lim = _limit(sim, s, duration=0.7)  # 0.2 s after the onset: the held tail carries e^{−0.2 ω} of the weight
         d0 = spec.hand[2] * f / weight
         np.testing.assert_allclose(lim.peak_offset[0], abs(d0), rtol=1e-9)
         np.testing.assert_allclose(lim.slack[0], min(d0 - lo, hi - d0), rtol=1e-6, atol=1e-12)
@@ -121,7 +121,8 @@ def test_ankle_limit_of_a_push_and_of_a_payload(sim):
 
 
 def test_a_disturbance_beyond_the_ankle_limit_is_held_by_no_controller(sim):
-    """The physics agrees with the bound: a steady push whose own ZMP shift is 1.3× the soles' back edge."""
+    """The physics agrees with the bound: a steady pull whose own ZMP shift is 1.3× the soles' back edge, and a push
+    that the bound rejects through the capture point, not its own shift."""
     spec = sim.spec
     lo = spec.support_polygon()[0]
     weight = (spec.m + model.BASE_MASS) * spec.g
@@ -129,7 +130,13 @@ def test_a_disturbance_beyond_the_ankle_limit_is_held_by_no_controller(sim):
                           contact_t1=scenario.NEVER)  # fmt: skip
     assert not _limit(sim, s, DURATION).feasible
     ctrls = T.baseline_controllers(sim)
-    s_b = scenario.stack([s, s])  # two lanes, the nominal and a heavier, softer plant: the study's program (chunk 2)
+    # a 0.3 s push forward whose own shift is 1.8× the front edge: past the edge for a moment only, which an ideal
+    # controller could still absorb if 1.8 (1 − e^{−0.3 ω}) < 1; here it is 1.10, so it is the capture point that fails
+    hi = spec.support_polygon()[1]
+    omega = np.sqrt(spec.g / spec.l)
+    pulse = scenario.scenario(push_force=(1.8 * hi * weight / spec.hand[2], 0, 0), push_t0=0.3, push_duration=0.3)
+    assert 1.8 * (1 - np.exp(-omega * 0.3)) > 1 and not _limit(sim, pulse, DURATION).feasible
+    s_b = scenario.stack([s, pulse])  # a batch of two: the program the study runs with chunk 2
     plants = PlantScale(mass=jnp.asarray([1.0, 1.2]), stiffness=jnp.asarray([[1.0, 1.0], [0.8, 0.8]]),
                         damping=jnp.ones((2, 2)))  # fmt: skip
     for name, c in ctrls.items():
@@ -172,6 +179,19 @@ def test_linear_loop_on_a_wrong_plant_is_the_controller_run_on_that_plant(sim):
             # ‖M^N‖^{1/N} ≥ ρ(M): the estimate is conservative (never more stable than the loop), short by the log of
             # the loop's transient gain over N = 4096 ticks (16 s): 0.13 s⁻¹ at SCALE
             assert exact - 0.2 <= rates[plane] <= exact + 1e-9, (rates[plane], exact)
+
+
+def test_an_unused_integrator_is_no_mode_of_the_loop(sim):
+    """Open loop (all gains 0): the loop's slowest mode is the plant's own, decaying at b / (2 m l²); the unused
+    integrator's unit eigenvalue is left out (the estimate is conservative: at most that rate, and positive)."""
+    pd = rollout.controller_plant(sim)
+    ctrl = presets.named_controller("open-loop", pd, T.paper_design(sim))
+    rates = np.asarray(T.true_decay_rates(sim, ctrl, PlantScale.nominal(jnp.float64)))
+    p = sim.spec.plant(0)
+    own = float(p.b_n) / 2
+    assert np.all(rates > 0.5 * own) and np.all(rates <= own + 1e-9), (rates, own)
+    rho = robustness.loop_spectral_radius(sim, ctrl, jax.tree.map(lambda x: x[None], PlantScale.nominal(jnp.float64)))
+    np.testing.assert_allclose(-np.log(rho[0]) / pd.dt, own, rtol=1e-6)
 
 
 def test_robust_design_is_stable_on_held_out_wrong_plants(sim):
@@ -220,6 +240,9 @@ def test_monte_carlo_lanes_are_single_rollouts_and_the_summary_adds_up(sim):
         assert r["failures_beyond_limit"] + r["failures_within_limit"] == 5 - r["held"]
         assert r["failures_beyond_limit"] == int((~h & ~feasible).sum())
     assert summ["held_by_any"] == int(np.any(np.stack(list(mc.held.values())), 0).sum())
+    others = {n: np.any(np.stack([h for m, h in mc.held.items() if m != n]), 0) for n in mc.held}
+    for name, r in summ["controllers"].items():
+        assert r["misses_held_by_another"] == int((~mc.held[name] & others[name]).sum())
 
 
 def test_bad_inputs(sim):
