@@ -206,9 +206,7 @@ def monte_carlo(args) -> int:
     ctrls = {n: presets.named_controller(n, pd, design) for n in MC_CONTROLLERS if n != "lqr"}
     ctrls["lqr"] = T.lqr_controller(sim)
     # the paper's loop with its poles tuned by gradient to be stable over the plant box (other plants than the lanes')
-    box = robustness.random_plants(jax.random.fold_in(jax.random.key(args.seed), 1), 248, args.spread)
-    box = jax.tree.map(lambda a, b: jax.numpy.concatenate([a, b.astype(a.dtype)]), box,
-                       robustness.corner_plants(args.spread))  # fmt: skip
+    box = robustness.plant_box(jax.random.fold_in(jax.random.key(args.seed), 1), 256, args.spread)
     robust = robustness.robust_design(sim, box)[0]
     ctrls["robust"] = presets.named_controller("paper", pd, robust)
     if args.gains is not None:

@@ -49,6 +49,16 @@ def random_plants(key, n: int, spread: float = 0.3) -> PlantScale:
     return PlantScale(mass=u[:, 0], stiffness=u[:, 1:3], damping=u[:, 3:5])
 
 
+def plant_box(key, n: int, spread: float = 0.3) -> PlantScale:
+    """Plants to tune a design over the box 1 ± ``spread``: its 8 :func:`corner_plants`, then ``n`` − 8
+    :func:`random_plants` (``n`` ≥ 8)."""
+    if n < 8:
+        raise InvalidParameterError(f"n={n!r} must be at least 8 (the box's corners)")
+    corners = corner_plants(spread)
+    inside = random_plants(key, n - 8, spread)
+    return jax.tree.map(lambda a, b: jnp.concatenate([a.astype(b.dtype), b]), corners, inside)
+
+
 def corner_plants(spread: float = 0.3) -> PlantScale:
     """The 8 corners of the box m, K, b × {1 − spread, 1 + spread} (both planes' K alike, b alike)."""
     c = np.array(np.meshgrid(*[[1 - spread, 1 + spread]] * 3, indexing="ij")).reshape(3, -1).T
@@ -114,8 +124,7 @@ def loop_spectral_radius(sim: BalanceSim, controller: BalanceController, plants:
 
     def loops(scale):
         true = controller_plant(sim, decimation, spec_plants=scaled_plants(sim.spec, scale))
-        M = jax.vmap(T.closed_loop_matrix)(pd, g.K, g.L, g.kp, g.ki, true)
-        return M.at[:, 4, 4].set(jnp.where(g.ki == 0, 0.0, M[:, 4, 4]))
+        return jax.vmap(T.closed_loop_modes)(pd, g.K, g.L, g.kp, g.ki, true)
 
     M = np.asarray(_mjx.jit(jax.vmap(loops))(plants))
     return np.max(np.abs(np.linalg.eigvals(M)), axis=-1)

@@ -117,6 +117,13 @@ def closed_loop_matrix(pd, K, L, kp, ki, plant=None) -> jax.Array:
     return jnp.concatenate([top, mid, zrow[None], u_row[None]], axis=0)
 
 
+def closed_loop_modes(pd, K, L, kp, ki, plant=None) -> jax.Array:
+    """:func:`closed_loop_matrix` with an unused integrator left out: where k_i = 0 the ZMP integral feeds nothing
+    back, so its unit eigenvalue is no mode of the loop (its diagonal entry is set to 0). Vmap over planes."""
+    M = closed_loop_matrix(pd, K, L, kp, ki, plant)
+    return M.at[..., 4, 4].set(jnp.where(ki == 0, 0.0, M[..., 4, 4]))
+
+
 @full_precision
 def closed_loop_decay_rate(pd, K, L, kp, ki, log2_n: int = 12, *, plant=None) -> jax.Array:
     """Slowest decay rate (s⁻¹) of :func:`closed_loop_matrix`: −log ρ / dt, ρ ≈ ‖M^N‖^{1/N}, N = 2^log2_n.
@@ -128,8 +135,7 @@ def closed_loop_decay_rate(pd, K, L, kp, ki, log2_n: int = 12, *, plant=None) ->
     smooth and differentiable; negative when the linear closed loop is unstable. Conservative: ‖M^N‖ ≥ ρ(M)^N,
     so it never exceeds the eigenvalues' rate, short of it by the log of the loop's transient gain over N ticks.
     """
-    M = closed_loop_matrix(pd, K, L, kp, ki, plant)
-    M = M.at[4, 4].set(jnp.where(ki == 0, 0.0, M[4, 4]))  # an unused integrator (k_i = 0) is no mode of the loop
+    M = closed_loop_modes(pd, K, L, kp, ki, plant)
     log_norm = jnp.zeros((), M.dtype)
     for i in range(log2_n):
         nrm = jnp.linalg.norm(M)

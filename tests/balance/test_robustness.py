@@ -197,8 +197,7 @@ def test_an_unused_integrator_is_no_mode_of_the_loop(sim):
 def test_robust_design_is_stable_on_held_out_wrong_plants(sim):
     """The paper's design goes unstable on some plants of the ±30 % box (a lighter body on a stiffer ankle); the
     design tuned by gradient on 32 other plants is stable on all of 300 held-out ones, by the eigenvalues."""
-    train = jax.tree.map(lambda a, b: jnp.concatenate([jnp.asarray(a), jnp.asarray(b)]), robustness.corner_plants(0.3),
-                         robustness.random_plants(jax.random.key(5), 24, 0.3))  # fmt: skip
+    train = robustness.plant_box(jax.random.key(5), 32, 0.3)
     design, history = robustness.robust_design(sim, train, steps=200)
     assert history[-1] < 0.1 * history[0]
     pd = rollout.controller_plant(sim)
@@ -245,9 +244,20 @@ def test_monte_carlo_lanes_are_single_rollouts_and_the_summary_adds_up(sim):
         assert r["misses_held_by_another"] == int((~mc.held[name] & others[name]).sum())
 
 
+def test_plant_box_holds_the_corners_then_random_plants():
+    box = robustness.plant_box(jax.random.key(0), 12, 0.2)
+    assert box.batch_shape == (12,) and box.stiffness.shape == (12, 2)
+    corners = jnp.concatenate([box.mass[:8, None], box.stiffness[:8], box.damping[:8]], -1)
+    np.testing.assert_allclose(np.abs(np.asarray(corners) - 1), 0.2, rtol=1e-6)
+    inside = np.concatenate([box.mass[8:, None], box.stiffness[8:], box.damping[8:]], -1)
+    assert np.all(np.abs(inside - 1) <= 0.2) and len(np.unique(inside)) == inside.size
+
+
 def test_bad_inputs(sim):
     with pytest.raises(InvalidParameterError):
         robustness.random_plants(jax.random.key(0), 4, spread=1.0)
+    with pytest.raises(InvalidParameterError):
+        robustness.plant_box(jax.random.key(0), 7)
     ctrl = T.baseline_controllers(sim, names=("open-loop",))["open-loop"]
     s = scenario.stack([scenario.preset("push")] * 2)
     with pytest.raises(ShapeError):
