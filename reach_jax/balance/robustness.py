@@ -206,10 +206,12 @@ class MonteCarlo:
 
     def summary(self) -> dict:
         """JSON-ready: per controller the share held, held among the lanes within the ankle limit, and its
-        failures split into beyond the limit and within it (the controller's own); the lanes any of the
-        controllers holds; and whether each controller holds every lane another one holds."""
+        failures split into beyond the limit and within it (the controller's own), its falls, the median of the
+        lanes' smallest ZMP margin (m; a fall counts as −∞, which JSON writes as null); the lanes any of the
+        controllers holds; and how many lanes each controller misses that another one holds."""
         feasible = np.asarray(self.limit.feasible)
         anyone = np.any(np.stack(list(self.held.values())), axis=0)
+        margin = {name: np.asarray(o.min_margin, float) for name, o in self.outcome.items()}
         out = {"lanes": self.n, "spread": self.spread, "noise_std_m": self.noise_std, "duration_s": self.duration,
                "within_ankle_limit": int(feasible.sum()), "held_by_any": int(anyone.sum()),
                "controllers": {}}  # fmt: skip
@@ -224,8 +226,8 @@ class MonteCarlo:
                 "failures_within_limit": int((fail & feasible).sum()),
                 "held_beyond_limit": int((h & ~feasible).sum()),  # 0 unless the horizon ends before the fall
                 "misses_held_by_another": int((fail & anyone).sum()),
-                "median_min_margin_m": float(np.nanmedian(np.where(np.isfinite(self.outcome[name].min_margin),
-                                                                   self.outcome[name].min_margin, np.nan))),
+                "falls": int(np.sum(np.isneginf(margin[name]))),  # the soles lost their load: no ZMP, margin −∞
+                "median_min_margin_m": float(np.nanmedian(margin[name])),  # falls count as −∞, diverged lanes skip
             }  # fmt: skip
         return out
 
