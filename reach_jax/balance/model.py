@@ -299,14 +299,17 @@ def validate_plants(plants: PlantScale, batch: tuple[int, ...], dtype) -> PlantS
     return plants
 
 
-def scaled_model(sim: BalanceSim, mx, scale: PlantScale):
+def scaled_model(sim: BalanceSim, mx, scale: PlantScale | None):
     """``mx`` (the MJX model of ``sim``) with the body's mass and inertia times ``scale.mass``, the ankle servos'
-    gain K times ``scale.stiffness`` and the hinges' damping b times ``scale.damping``. Pure; vmap over ``scale``.
+    gain K times ``scale.stiffness`` and the hinges' damping b times ``scale.damping``; ``mx`` itself where
+    ``scale`` is None (the nominal plant). Pure; vmap over ``scale``.
 
     What MuJoCo derives from the masses when it compiles a model (the constraint solver's inverse weights,
     ``body_invweight0``) keeps the nominal values: the contacts' softness moves by the order of the mass
     change (the C MuJoCo check in ``tests/balance/test_robustness.py`` bounds what that changes).
     """
+    if scale is None:
+        return mx
     m = sim.mj_model
     hinge = [int(m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in ("pitch", "roll")]
     servo = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in ("u_pitch", "u_roll")]

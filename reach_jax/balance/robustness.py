@@ -156,8 +156,7 @@ def robust_design(
     init = init or T.paper_design(sim)
     pd = controller_plant(sim, decimation)
     theta0 = T.design_to_params(init)
-    lo = jnp.log(jnp.asarray([T.BOUNDS[f][0] for f in T.TUNED for _ in range(2)], theta0.dtype))
-    hi = jnp.log(jnp.asarray([T.BOUNDS[f][1] for f in T.TUNED for _ in range(2)], theta0.dtype))
+    lo, hi = T.log_bounds(theta0.dtype)
 
     def loss(theta):
         c = BalanceController(pd, design_gains(pd, T.params_to_design(theta, init.u_max)))

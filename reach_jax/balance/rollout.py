@@ -121,10 +121,7 @@ def rollout_one(
 
 @functools.partial(_mjx.jit, static_argnames=("sim", "n_ticks", "decimation"))
 def _rollout_batch(sim, mx, controller, scenarios, n_ticks, decimation, plants=None):
-    if plants is None:
-        return jax.vmap(lambda s: rollout_one(sim, mx, controller, s, n_ticks, decimation))(scenarios)
-
-    def one(s, p):  # the lane's own (wrong) plant; the controller keeps its nominal model
+    def one(s, p):  # the lane's own (wrong) plant where given; the controller keeps its nominal model
         return rollout_one(sim, scaled_model(sim, mx, p), controller, s, n_ticks, decimation)
 
     return jax.vmap(one)(scenarios, plants)

@@ -208,6 +208,11 @@ BOUNDS = {"wn": (2.0, 9.0), "zeta": (0.3, 1.5), "wn_obs": (4.0, 30.0), "zeta_obs
 """Box the tuner projects onto (k_p below 1/|D| ≈ 0.26, where the ZMP feedthrough closes an algebraic loop)."""
 
 
+def log_bounds(dtype) -> tuple[jax.Array, jax.Array]:
+    """(lo, hi), each (12,): :data:`BOUNDS` as bounds on the log-parameters of :func:`design_to_params`."""
+    return tuple(jnp.log(jnp.asarray([BOUNDS[f][i] for f in TUNED for _ in range(2)], dtype)) for i in (0, 1))
+
+
 def design_to_params(d: DesignParams) -> jax.Array:
     """log of the tuned design fields, (12,) = 6 fields × 2 planes."""
     return jnp.log(jnp.concatenate([jnp.asarray(getattr(d, f)) for f in TUNED]))
@@ -228,8 +233,7 @@ def batch_loss(theta, sim, mx, scenarios, n_ticks, decimation, u_max, weights, p
     ctrl = BalanceController(pd, gains)
 
     def one(s, p):
-        m = mx if p is None else scaled_model(sim, mx, p)
-        return scenario_loss(rollout_one(sim, m, ctrl, s, n_ticks, decimation), sim, weights)
+        return scenario_loss(rollout_one(sim, scaled_model(sim, mx, p), ctrl, s, n_ticks, decimation), sim, weights)
 
     losses = jax.vmap(one)(scenarios, plants)
     if plants is None:
@@ -305,8 +309,7 @@ def tune(
     theta = design_to_params(init).astype(dtype)
     u_max = jnp.asarray(init.u_max, dtype)
     opt = optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr))
-    lo = jnp.log(jnp.asarray([BOUNDS[f][0] for f in TUNED for _ in range(2)], dtype))
-    hi = jnp.log(jnp.asarray([BOUNDS[f][1] for f in TUNED for _ in range(2)], dtype))
+    lo, hi = log_bounds(dtype)
     theta = jnp.clip(theta, lo, hi)
     if plants is not None:
         plants = validate_plants(plants, train.batch_shape, dtype)
