@@ -22,7 +22,8 @@ BEGIN, END = "<!-- import-graph:begin -->", "<!-- import-graph:end -->"
 # the rooms of the graph: a subpackage is one node, the CLI's modules are one
 GROUPS = {"reach_jax.balance": "balance", "reach_jax.humanoid": "humanoid", "reach_jax.bench": "bench",
           "reach_jax.cli": "cli", "reach_jax._cli_balance": "cli", "reach_jax._cli_humanoid": "cli",
-          "reach_jax._cli_common": "cli", "reach_jax._util": "_util"}  # fmt: skip
+          "reach_jax._cli_common": "cli", "reach_jax._cli_view": "cli", "reach_jax._util": "_util",
+          "reach_jax.viewer": "viewer"}  # fmt: skip
 
 
 def modules() -> dict[str, pathlib.Path]:

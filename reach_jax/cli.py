@@ -1,4 +1,4 @@
-"""The ``reach-jax`` command: solve, motion, table, bench, and the balance commands.
+"""The ``reach-jax`` command: solve, motion, table, bench, the balance commands and the viewer.
 
 Bad input ends in a one-line ``reach-jax: error: ...`` on stderr and exit
 status 2; nothing prints a traceback for a user's mistake.
@@ -88,9 +88,10 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--energy-targets", type=int, help="energy: targets (default 1000)")
     b.add_argument("--rollout-batch", type=int, nargs="+", help=argparse.SUPPRESS)  # old name of --batch for rollout
 
-    from reach_jax import _cli_balance
+    from reach_jax import _cli_balance, _cli_view
 
     _cli_balance.add_parsers(sub)
+    _cli_view.add_parser(sub)
     return p
 
 
@@ -600,10 +601,11 @@ def main(argv=None) -> int:
             enable_compilation_cache()  # a second call skips the compile (and, for balance, the tracing: ~5 s)
         from reach_jax import _cli_balance as cb
         from reach_jax import _cli_humanoid as ch
+        from reach_jax import _cli_view as cv
 
         handlers = {"solve": _solve, "motion": _motion, "table": _table, "bench": _bench, "balance": cb.balance,
                     "tune": cb.tune, "identify": cb.identify, "humanoid": ch.humanoid_cmd,
-                    "remove-obstacle": ch.remove_cmd}  # fmt: skip
+                    "remove-obstacle": ch.remove_cmd, "view": cv.view}  # fmt: skip
         return handlers[args.cmd](args)
     except ReachJaxError as e:
         print(f"reach-jax: error: {e}", file=sys.stderr)

@@ -1,0 +1,333 @@
+"""``reach-jax view``: the posture query and the balance loop in a live 3-D web view (viser).
+
+One :class:`Viewer` owns a viser server. The Posture tab: drag the target gizmo (or type its
+coordinates), move the mm_des and W_S sliders, pick the hand(s); each change re-runs the warm posture
+query (:class:`~reach_jax.viewer.query.PostureQuery`) and redraws the stick figure of the simplified model
+(paper Fig. 2), each reaching hand's manipulability ellipsoid, the status and the solve time. A
+"workspace" toggle draws a batch of targets coloured by status or manipulability. The Balance tab plays
+back a pendulum rollout (paper §3): the ZMP and its trail on the support polygon, over a time slider.
+
+Changes are coalesced: the GUI's callbacks only note that something moved, and one worker thread answers
+the latest state, so a fast drag never queues stale queries.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import threading
+import time
+
+import numpy as np
+
+from reach_jax.viewer import scene
+from reach_jax.viewer.playback import CONTROLLERS, SCENARIOS, balance_run, frame
+from reach_jax.viewer.query import HAND_MODES, PostureQuery
+
+_BONE_RGB = (40, 90, 200)
+_ELLIPSOID_RGB = {"right": (240, 150, 40), "left": (160, 80, 220)}
+
+
+class Viewer:
+    """The viser scene, its GUI and the worker that answers changes.
+
+    Args:
+        query: a warm (or to be warmed) :class:`PostureQuery`; default DRC-Hubo.
+        host, port: where the server listens (default loopback only).
+        workspace_n: targets in the workspace batch (solved the first time it is shown).
+    """
+
+    def __init__(self, query: PostureQuery | None = None, host: str = "127.0.0.1", port: int = 8080,
+                 workspace_n: int = 10_000):  # fmt: skip
+        import viser
+
+        self.query = query if query is not None else PostureQuery()
+        self.workspace_n = int(workspace_n)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: the CLI prints its own address line
+            self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.port = self.server.get_port()
+        self.answer = None
+        self.revision = 0  # answers drawn so far
+        self.run = None  # the balance tab's rollout
+        self._workspace = None
+        self._dirty = threading.Event()
+        self._idle = threading.Event()
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._build_scene()
+        self._build_gui()
+        self._threads = []  # helpers that may be inside a compile: close() waits for them
+        self._worker = self._start(self._loop, "reach-jax-view")
+        self.changed()
+
+    def _start(self, target, name: str, *args) -> threading.Thread:
+        t = threading.Thread(target=target, args=args, name=name, daemon=True)
+        t.start()
+        self._threads = [x for x in self._threads if x.is_alive()] + [t]
+        return t
+
+    def warm_in_background(self, hands=("left", "both")) -> None:
+        """Compile the queries of the other hand modes in a helper thread (the first drag need not wait)."""
+        self._start(self.query.warm, "reach-jax-warm", hands)
+
+    # -- the server API (also what the GUI's callbacks call) --------------------------------------------
+
+    def set_target(self, hand: str, xyz) -> None:
+        """Move the target of ``hand`` ("right" or "left") to ``xyz`` (m) and re-run the query."""
+        xyz = tuple(float(v) for v in np.asarray(xyz, np.float64).reshape(3))
+        self.gizmos[hand].position = xyz
+        self.gui_target[hand].value = xyz
+        self.changed()
+
+    def changed(self) -> None:
+        """Note that an input moved; the worker answers the latest state."""
+        self._idle.clear()
+        self._dirty.set()
+
+    def wait_idle(self, timeout: float = 30.0) -> bool:
+        """Block until every change so far is answered (True) or ``timeout`` s pass (False)."""
+        return self._idle.wait(timeout)
+
+    def state(self) -> dict:
+        """What is on screen now: the answer's status and posture, and the drawn nodes (for tests)."""
+        a = self.answer
+        return {"revision": self.revision, "status": None if a is None else a.status,
+                "ok": None if a is None else a.ok, "status_text": self.gui_status.value,
+                "theta": None if a is None else a.theta.tolist(), "bones": np.array(self.bones.points, copy=True),
+                "ellipsoids": {h: m.visible for h, m in self.ellipsoids.items()},
+                "solve_ms": None if a is None else a.solve_ms}  # fmt: skip
+
+    def close(self, timeout: float = 5.0) -> bool:
+        """Stop the worker and the server. Returns False when a helper thread is still inside a compile
+        after ``timeout`` s (the process should then end with ``os._exit``, not tear XLA down under it)."""
+        self._stop.set()
+        self._dirty.set()
+        self.gui_play.value = False
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server.stop()
+        end = time.perf_counter() + timeout
+        for t in self._threads:
+            t.join(timeout=max(0.0, end - time.perf_counter()))
+        return not any(t.is_alive() for t in self._threads)
+
+    # -- the scene -------------------------------------------------------------------------------------
+
+    def _build_scene(self) -> None:
+        s = self.server.scene
+        s.set_up_direction("+z")
+        self.server.initial_camera.position = (1.6, -2.2, 1.6)
+        self.server.initial_camera.look_at = (0.2, -0.1, 0.7)
+        s.add_grid("/floor", width=3.0, height=3.0, cell_size=0.1, section_size=0.5, position=(0.0, 0.0, 0.0))
+        q = self.query
+        first = q.standing(
+            {h: q.default_target(h) for h in ("right", "left")}, "STARTING", "compiling", time.perf_counter()
+        )
+        self.bones = s.add_line_segments("/robot/bones", scene.skeleton_segments(first.points), _BONE_RGB,
+                                         thickness=0.03)  # fmt: skip
+        self.joints = s.add_point_cloud("/robot/joints", scene.joint_points(first.points).astype(np.float32),
+                                        (20, 20, 30), point_size=0.04, point_shape="circle")  # fmt: skip
+        self.feet = s.add_line_segments("/robot/feet", scene.feet_outline(first.points), (60, 60, 60),
+                                        thickness=0.008)  # fmt: skip
+        self.support = s.add_line_segments("/robot/support", scene.support_outline(first.points), (30, 150, 60),
+                                           thickness=0.012)  # fmt: skip
+        self.ellipsoids = {}
+        for h in ("right", "left"):
+            v, f = scene.ellipsoid_mesh(np.zeros(3), 0.05 * np.eye(3))
+            self.ellipsoids[h] = s.add_mesh_simple(f"/robot/ellipsoid_{h}", v, f, color=_ELLIPSOID_RGB[h],
+                                                   opacity=0.45, visible=False)  # fmt: skip
+        self.gizmos = {}
+        for h in ("right", "left"):
+            g = s.add_transform_controls(f"/target_{h}", scale=0.25, disable_rotations=True,
+                                         position=tuple(q.default_target(h)), visible=h == "right")  # fmt: skip
+            g.on_update(lambda _e, h=h: self._gizmo_moved(h))
+            s.add_icosphere(f"/target_{h}/marker", radius=0.02, color=(220, 30, 30))  # moves with the gizmo
+            self.gizmos[h] = g
+        self.cloud = s.add_point_cloud("/workspace", np.zeros((1, 3), np.float32), (0, 0, 0), point_size=0.012,
+                                       visible=False)  # fmt: skip
+        self.zmp = s.add_point_cloud("/balance/zmp", np.zeros((1, 3), np.float32), (220, 30, 30), point_size=0.04,
+                                     point_shape="circle", visible=False)  # fmt: skip
+        self.trail = s.add_line_segments("/balance/trail", np.zeros((1, 2, 3)), (220, 30, 30), thickness=0.006,
+                                         visible=False)  # fmt: skip
+        self.pole = s.add_line_segments("/balance/pole", np.zeros((1, 2, 3)), (60, 60, 200), thickness=0.03,
+                                        visible=False)  # fmt: skip
+        self.sole = s.add_line_segments("/balance/support", np.zeros((4, 2, 3)), (30, 150, 60), thickness=0.012,
+                                        visible=False)  # fmt: skip
+
+    # -- the GUI ---------------------------------------------------------------------------------------
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Posture"):
+            self.gui_hand = gui.add_dropdown("hand", HAND_MODES, initial_value="right")
+            self.gui_mm = gui.add_slider("mm_des", min=0.005, max=0.08, step=0.001, initial_value=0.04)
+            self.gui_w = [gui.add_slider(f"W_S {k}", min=0.1, max=100.0, step=0.1, initial_value=1.0)
+                          for k in ("θ1 height", "θ2 pitch", "θ3 yaw")]  # fmt: skip
+            self.gui_target = {h: gui.add_vector3(f"{h} target (m)", tuple(self.query.default_target(h)), step=0.01)
+                               for h in ("right", "left")}  # fmt: skip
+            self.gui_target["left"].visible = False
+            self.gui_status = gui.add_text("status", "compiling the posture query …", disabled=True)
+            self.gui_ms = gui.add_number("solve (ms)", 0.0, disabled=True)
+            self.gui_ws = gui.add_checkbox("workspace", False)
+            self.gui_ws_by = gui.add_dropdown("colour by", ("status", "mm"), initial_value="status")
+        with tabs.add_tab("Balance"):
+            self.gui_scenario = gui.add_dropdown("scenario", SCENARIOS, initial_value="lift-release")
+            self.gui_ctrl = gui.add_dropdown("controller", CONTROLLERS, initial_value="paper")
+            self.gui_sim = gui.add_button("simulate")
+            self.gui_time = gui.add_slider("time (s)", min=0.0, max=5.0, step=0.01, initial_value=0.0, disabled=True)
+            self.gui_play = gui.add_checkbox("play", False, disabled=True)
+            self.gui_bal = gui.add_text("balance", "press simulate (the first run compiles, about a minute)",
+                                        disabled=True)  # fmt: skip
+        for h in (self.gui_mm, *self.gui_w):
+            h.on_update(lambda _e: self.changed())
+        self.gui_hand.on_update(lambda _e: self._hand_changed())
+        for h in ("right", "left"):
+            self.gui_target[h].on_update(lambda _e, h=h: self._typed(h))
+        self.gui_ws.on_update(lambda _e: self._show_workspace())
+        self.gui_ws_by.on_update(lambda _e: self._show_workspace())
+        self.gui_sim.on_click(lambda _e: self._start(self._simulate, "reach-jax-balance"))
+        self.gui_time.on_update(lambda _e: self._draw_frame())
+        self.gui_play.on_update(lambda _e: self._start(self._play, "reach-jax-play") if self.gui_play.value else None)
+
+    def _gizmo_moved(self, hand: str) -> None:
+        p = tuple(float(v) for v in self.gizmos[hand].position)
+        if tuple(self.gui_target[hand].value) != p:
+            self.gui_target[hand].value = p
+        self.changed()
+
+    def _typed(self, hand: str) -> None:
+        p = tuple(float(v) for v in self.gui_target[hand].value)
+        if tuple(float(v) for v in self.gizmos[hand].position) != p:
+            self.gizmos[hand].position = p
+        self.changed()
+
+    def _hand_changed(self) -> None:
+        mode = self.gui_hand.value
+        for h in ("right", "left"):
+            on = mode in (h, "both")
+            self.gizmos[h].visible = on
+            self.gui_target[h].visible = on
+        self.changed()
+
+    # -- the worker ------------------------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            self._dirty.wait()
+            if self._stop.is_set():
+                return
+            self._dirty.clear()
+            with self._lock:
+                try:
+                    a = self.query.solve({h: self.gizmos[h].position for h in ("right", "left")},
+                                         hand=self.gui_hand.value, mm_des=float(self.gui_mm.value),
+                                         weights=[float(w.value) for w in self.gui_w])  # fmt: skip
+                    self._draw(a)
+                except Exception as e:  # a bad input shows in the status panel; the server goes on
+                    self.answer = None
+                    self.gui_status.value = f"error: {e}"
+            if not self._dirty.is_set():
+                self._idle.set()
+
+    def _draw(self, a) -> None:
+        self.bones.points = scene.skeleton_segments(a.points).astype(np.float32)
+        self.bones.colors = np.asarray(_BONE_RGB if a.ok else scene.STANDING_RGB, np.uint8)
+        self.joints.points = scene.joint_points(a.points).astype(np.float32)
+        for h, mesh in self.ellipsoids.items():
+            if h in a.ellipsoids:
+                v, _ = scene.ellipsoid_mesh(*a.ellipsoids[h])
+                mesh.vertices = v
+                mesh.visible = True
+            else:
+                mesh.visible = False
+        self.gui_status.value = a.summary()
+        self.gui_ms.value = round(a.solve_ms, 1)
+        self.answer = a
+        self.revision += 1
+
+    # -- the workspace ---------------------------------------------------------------------------------
+
+    def _show_workspace(self) -> None:
+        if not self.gui_ws.value:
+            self.cloud.visible = False
+            return
+        if self._workspace is None:
+            self.gui_status.value = f"solving {self.workspace_n} workspace targets (the first time compiles) …"
+            with self._lock:
+                hand = "left" if self.gui_hand.value == "left" else "right"
+                self._workspace = self.query.workspace(self.workspace_n, hand=hand, mm_des=float(self.gui_mm.value))
+            ok = int(np.sum(np.isfinite(self._workspace[2])))
+            self.gui_status.value = f"workspace: {ok} of {self.workspace_n} targets reached"
+        pts, status, mm = self._workspace
+        self.cloud.points = pts.astype(np.float32)
+        self.cloud.colors = scene.workspace_colors(status, mm, self.gui_ws_by.value)
+        self.cloud.visible = True
+
+    # -- the balance tab -------------------------------------------------------------------------------
+
+    def _simulate(self) -> None:
+        self.gui_sim.disabled = True
+        self.gui_bal.value = f"simulating {self.gui_scenario.value} with {self.gui_ctrl.value} …"
+        try:
+            self.run = balance_run(self.gui_scenario.value, self.gui_ctrl.value)
+        except Exception as e:
+            self.gui_bal.value = f"error: {e}"
+            return
+        finally:
+            self.gui_sim.disabled = False
+        r = self.run
+        self.sole.points = scene.box_outline(*r.support).astype(np.float32)
+        for node in (self.zmp, self.trail, self.pole, self.sole):
+            node.visible = True
+        self.gui_time.max = float(r.t[-1])
+        self.gui_time.disabled = False
+        self.gui_play.disabled = False
+        held = "held: the ZMP stayed on the soles" if r.held else "the ZMP left the soles"
+        self.gui_bal.value = f"{r.scenario}, {r.controller}: {held} (min margin {1e3 * r.margin.min():.1f} mm)"
+        self.gui_time.value = 0.0
+        self._draw_frame()
+
+    def _draw_frame(self) -> None:
+        r = self.run
+        if r is None:
+            return
+        f = frame(r, float(self.gui_time.value))
+        self.zmp.points = f["zmp"][None].astype(np.float32)
+        self.trail.points = f["trail"].astype(np.float32)
+        top = np.array([f["u"][0], f["u"][1], r.com_height])
+        self.pole.points = np.array([[[0.0, 0.0, 0.0], top]], np.float32)
+
+    def _play(self) -> None:
+        t0 = time.perf_counter() - float(self.gui_time.value)
+        while self.gui_play.value and self.run is not None and not self._stop.is_set():
+            t = time.perf_counter() - t0
+            if t > float(self.run.t[-1]):
+                t0, t = time.perf_counter(), 0.0
+            self.gui_time.value = round(t, 2)
+            time.sleep(1 / 30)
+
+
+def serve(robot: str = "drc-hubo", host: str = "127.0.0.1", port: int = 8080, workspace_n: int = 10_000,
+          on_ready=None) -> bool:  # fmt: skip
+    """Start the viewer and serve until Ctrl-C, then stop. ``on_ready(viewer, warm_s, drag_ms)`` is called once
+    the query is compiled (the CLI prints the address there). Returns :meth:`Viewer.close`'s answer."""
+    from reach_jax.errors import UnknownNameError
+
+    if robot != "drc-hubo":
+        raise UnknownNameError(f"robot: {robot!r}: the viewer shows 'drc-hubo' (G1 and Apollo are not in it yet)")
+    query = PostureQuery()
+    t0 = time.perf_counter()
+    warm_s = query.warm(("right",))  # the others compile in the background, while the user looks
+    drag_ms = float(np.median([query.solve({"right": query.default_target("right")}).solve_ms for _ in range(5)]))
+    warm_s = time.perf_counter() - t0
+    v = Viewer(query, host=host, port=port, workspace_n=workspace_n)
+    v.wait_idle(60)
+    v.warm_in_background()
+    if on_ready is not None:
+        on_ready(v, warm_s, drag_ms)
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    return v.close()

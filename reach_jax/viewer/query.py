@@ -1,0 +1,226 @@
+"""What the viewer computes, without a browser: one warm posture query per drag, and a workspace batch.
+
+:class:`PostureQuery` wraps the batched entry points of :mod:`reach_jax.batch` for one target at a time. It
+compiles once at start (:meth:`PostureQuery.warm`), then each call is a warm, padded 64-lane program: the
+query the viewer re-runs on every move of the target gizmo or slider. Its :class:`Answer` carries what the
+scene draws, in world coordinates (m): the stick figure of the simplified model (paper Fig. 2), each hand's
+translational manipulability ellipsoid, the status and the solve time. A lane without a valid posture is
+answered by the standing posture with hanging arms and ``ok=False``, never by the previous posture.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from reach_jax.errors import InvalidParameterError, UnknownNameError
+
+HAND_MODES = ("right", "left", "both")
+"""Which hands reach: one, or both at once (one pelvis posture, :func:`~reach_jax.batch.select_postures_two_hands`)."""
+
+ELLIPSOID_SCALE = 0.3
+"""Drawn semi-axis (m) per unit singular value of the palm's linear Jacobian (m/rad): the palm's reach in
+each direction for 0.3 rad/s of joint speed (a unit-norm joint velocity would draw it larger than the arm)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Answer:
+    """One query's result, ready to draw (NumPy, world frame, m and rad).
+
+    Attributes:
+        status: the :class:`~reach_jax.status.Status` name (``BELOW_FLOOR`` for a target under the floor,
+            which is not solved). ok: a valid posture. meaning: one line for the status.
+        theta: (3,) pelvis tasks θ1 (m), θ2, θ3 (rad); zeros when not ok.
+        q: hand name -> (7,) arm angles (rad); zeros (a hanging arm) when not ok.
+        mm: hand name -> achieved manipulability √det(JJᵀ) (eq. 2.1); NaN when not ok.
+        hand_error: hand name -> palm position error (m); NaN when not ok.
+        points: :func:`reach_jax.plotting.skeleton` of the drawn posture.
+        ellipsoids: hand name -> (centre (3,), axes (3, 3)): the columns are the semi-axes (m) of the palm's
+            linear-velocity ellipsoid J_v J_vᵀ, scaled by :data:`ELLIPSOID_SCALE`; only for reaching hands
+            of a valid posture.
+        targets: hand name -> (3,) the target asked for. solve_ms: wall time of the query (ms).
+    """
+
+    status: str
+    ok: bool
+    meaning: str
+    theta: np.ndarray
+    q: dict
+    mm: dict
+    hand_error: dict
+    points: dict
+    ellipsoids: dict
+    targets: dict
+    solve_ms: float
+
+    def summary(self) -> str:
+        """One line for the status panel."""
+        if not self.ok:
+            return f"{self.status}: {self.meaning}"
+        mm = ", ".join(f"{h} {v:.4f}" for h, v in self.mm.items())
+        return f"{self.status}: manipulability {mm} ({self.solve_ms:.0f} ms)"
+
+
+class PostureQuery:
+    """Warm, one-target posture queries on a robot of :mod:`reach_jax.robot` (default DRC-Hubo).
+
+    Args:
+        robot: a :class:`~reach_jax.robot.HumanoidModel`; default :func:`~reach_jax.robot.drc_hubo`.
+        dtype: float dtype of the queries (float32: the speed the viewer needs).
+    """
+
+    def __init__(self, robot=None, dtype=np.float32):
+        from reach_jax.robot import drc_hubo
+        from reach_jax.table import reach_table
+
+        self.robot = robot if robot is not None else drc_hubo()
+        self.robot.validate()
+        self.dtype = np.dtype(dtype)
+        self.tables = {h: reach_table(self.robot, h) for h in ("right", "left")}
+
+    def default_target(self, hand: str = "right") -> np.ndarray:
+        """A target in front of the shoulder, reachable standing (m)."""
+        side = -1.0 if hand == "right" else 1.0
+        return np.array([0.35, side * 0.3, float(self.robot.theta01) + 0.1])
+
+    def warm(self, hands=HAND_MODES) -> float:
+        """Compile the programs a query runs for the hand modes ``hands``; returns the seconds it took."""
+        t0 = time.perf_counter()
+        for hand in hands:
+            self.solve({h: self.default_target(h) for h in ("right", "left")}, hand=hand)
+        self._skeleton(np.zeros(3), {})  # the drawing's program (a standing answer draws it too)
+        return time.perf_counter() - t0
+
+    def solve(self, targets: dict, hand: str = "right", mm_des: float = 0.04, weights=(1.0, 1.0, 1.0)) -> Answer:
+        """The posture for ``targets`` (hand name -> (3,) m) with the hands of ``hand`` reaching.
+
+        Raises :class:`~reach_jax.errors.UnknownNameError` for an unknown hand mode and
+        :class:`~reach_jax.errors.InvalidParameterError` for mm_des ≤ 0 or weights that are not positive;
+        a target under the floor or out of reach is an answer with ``ok=False``, not an error.
+        """
+        import jax
+
+        from reach_jax.batch import select_postures, select_postures_two_hands
+        from reach_jax.status import Status
+
+        if hand not in HAND_MODES:
+            raise UnknownNameError(f"hand: {hand!r} is not one of {HAND_MODES}")
+        if not (np.isfinite(mm_des) and mm_des > 0):
+            raise InvalidParameterError(f"mm_des={mm_des!r} must be a finite manipulability > 0")
+        w = np.asarray(weights, np.float64)
+        if w.shape != (3,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+            raise InvalidParameterError(f"weights={weights!r} must be three finite W_S > 0")
+        hands = ("right", "left") if hand == "both" else (hand,)
+        tgt = {h: np.asarray(targets[h], np.float64).reshape(3) for h in hands}
+        t0 = time.perf_counter()
+        low = [h for h in hands if not np.isfinite(tgt[h]).all() or tgt[h][2] <= 0.0]
+        if low:
+            return self.standing(tgt, "BELOW_FLOOR", f"the {' and '.join(low)} target is under the floor (z ≤ 0)", t0)
+        cast = lambda x: np.asarray(x, self.dtype)  # noqa: E731
+        if hand == "both":
+            sol = select_postures_two_hands(cast(tgt["right"][None]), cast(tgt["left"][None]), mm_des,
+                                               robot=self.robot, tables=(self.tables["right"], self.tables["left"]),
+                                               weights=cast(w))  # fmt: skip
+        else:
+            sol = select_postures(cast(tgt[hand][None]), mm_des, robot=self.robot, hand=hand,
+                                  table=self.tables[hand], weights=cast(w))  # fmt: skip
+        jax.block_until_ready(sol.status)
+        status = Status(int(np.asarray(sol.status)[0]))
+        if not Status.is_ok(status.value):
+            return self.standing(tgt, status.name, status.meaning, t0)
+        theta = np.asarray(sol.theta, np.float64)[0]
+        q_arm = np.asarray(sol.q_arm, np.float64)[0].reshape(len(hands), 7)
+        q = {h: q_arm[j] for j, h in enumerate(hands)}
+        mm = np.asarray(sol.mm, np.float64)[0].reshape(len(hands))
+        err = np.broadcast_to(np.asarray(sol.hand_error, np.float64)[0], (len(hands),))  # two hands: the worse
+        g = _geometry(*self._f32(theta, q), self.robot)
+        points = {k: np.asarray(v, np.float64) for k, v in g["points"].items()}
+        ell = {h: _ellipsoid(g, h) for h in hands}
+        return Answer(status.name, True, status.meaning, theta, q, dict(zip(hands, mm.tolist())),
+                      dict(zip(hands, err.tolist())), points, ell, tgt, 1e3 * (time.perf_counter() - t0))  # fmt: skip
+
+    def ellipsoid(self, theta, q, hand: str) -> tuple[np.ndarray, np.ndarray]:
+        """(centre (3,), semi-axes (3, 3) as columns) of the palm's linear-velocity ellipsoid, world frame (m).
+
+        The semi-axes are the left singular vectors of J_v (the first three rows of
+        :func:`~reach_jax.kinematics.arm_jacobian`), rotated into the world by the shoulder's frame, times
+        the singular values and :data:`ELLIPSOID_SCALE`.
+        """
+        qs = {hand: q}
+        g = _geometry(*self._f32(theta, qs), self.robot)
+        return _ellipsoid(g, hand)
+
+    def workspace(self, n: int = 10_000, hand: str = "right", mm_des: float = 0.04, seed: int = 0):
+        """``n`` random targets in a box around the shoulder, solved in one batch.
+
+        Returns ``(targets (n, 3) m, status (n,) int codes, mm (n,))``, mm NaN where no valid posture.
+        """
+        import jax
+
+        from reach_jax.batch import select_postures
+        from reach_jax.status import Status
+
+        if hand not in ("right", "left"):
+            raise UnknownNameError(f"workspace hand: {hand!r} is not 'right' or 'left'")
+        if not isinstance(n, (int, np.integer)) or n < 1:
+            raise InvalidParameterError(f"workspace size n={n!r} must be a positive integer")
+        c = self.default_target(hand) + np.array([0.0, 0.0, 0.0])
+        rng = np.random.default_rng(seed)
+        pts = c + rng.uniform([-0.45, -0.5, -0.6], [0.45, 0.5, 0.5], (int(n), 3))
+        pts[:, 2] = np.maximum(pts[:, 2], 0.02)
+        sol = select_postures(pts.astype(self.dtype), mm_des, robot=self.robot, hand=hand, table=self.tables[hand])
+        jax.block_until_ready(sol.status)
+        status = np.asarray(sol.status)
+        mm = np.where(Status.is_ok(status), np.asarray(sol.mm, np.float64), np.nan)
+        return pts, status, mm
+
+    def _f32(self, theta, q: dict):
+        import jax.numpy as jnp
+
+        z = np.zeros(7)
+        f = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
+        return f(theta), f(q.get("right", z)), f(q.get("left", z))
+
+    def _skeleton(self, theta, q: dict) -> dict:
+        g = _geometry(*self._f32(theta, q), self.robot)
+        return {k: np.asarray(v, np.float64) for k, v in g["points"].items()}
+
+    def standing(self, tgt: dict, status: str, meaning: str, t0: float) -> Answer:
+        """The answer without a posture: standing, arms hanging, ``ok=False``; ``t0``: the query's start."""
+        nan = {h: float("nan") for h in tgt}
+        z = np.zeros(3)
+        points = self._skeleton(z, {})
+        return Answer(status, False, meaning, z, {h: np.zeros(7) for h in tgt}, nan, dict(nan), points, {}, tgt,
+                      1e3 * (time.perf_counter() - t0))  # fmt: skip
+
+
+def _geometry_impl(theta, q_right, q_left, robot):
+    from reach_jax.kinematics import arm_frames, arm_jacobian, shoulder_transform
+    from reach_jax.plotting import skeleton
+
+    out = {"points": skeleton(theta, q_right, q_left, robot)}
+    for h, q in (("right", q_right), ("left", q_left)):
+        arm = robot.arm_for(h)
+        out[h] = (shoulder_transform(theta, robot, h), arm_jacobian(q, arm)[:3], arm_frames(q, arm)[2])
+    return out
+
+
+def _geometry(theta, q_right, q_left, robot):
+    """The drawn geometry of a posture in one compiled call (eagerly it is ~100 small ops: ~0.1 s)."""
+    global _GEOMETRY
+    if _GEOMETRY is None:
+        import jax
+
+        _GEOMETRY = jax.jit(_geometry_impl)
+    return _GEOMETRY(theta, q_right, q_left, robot)
+
+
+_GEOMETRY = None
+
+
+def _ellipsoid(g: dict, hand: str) -> tuple[np.ndarray, np.ndarray]:
+    T, Jv, palm = (np.asarray(x, np.float64) for x in g[hand])
+    U, s, _ = np.linalg.svd(Jv)
+    return T[:3, 3] + T[:3, :3] @ palm, T[:3, :3] @ U * (s * ELLIPSOID_SCALE)
