@@ -8,12 +8,15 @@ import sys
 
 from reach_jax._cli_common import CLIError
 
+ROBOTS = ("drc-hubo", "g1", "apollo")  # reach_jax.viewer.query.ROBOTS (not imported: viser is optional)
+
 
 def add_parser(sub) -> None:
     v = sub.add_parser("view", help="interactive 3-D viewer in the browser: drag a target, see the posture",
                        description="Serve the viewer (viser) until Ctrl-C. Needs the [viewer] extra: "
                                    "pip install -e '.[viewer]'.")  # fmt: skip
-    v.add_argument("--robot", choices=("drc-hubo",), default="drc-hubo", help="the robot shown (default drc-hubo)")
+    v.add_argument("--robot", choices=ROBOTS, default="drc-hubo",
+                   help="the robot: the paper's simplified DRC-Hubo (default), or a Menagerie G1 / Apollo with its meshes")  # fmt: skip
     v.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     v.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
     v.add_argument("--workspace", type=int, default=10_000, metavar="N",

@@ -43,8 +43,8 @@ def test_mjx_rooms_compile_through_the_one_mjx_jit(tmp_path):
 
 
 def test_core_does_not_import_the_halves(graph):
-    """The posture core never reaches into balance/, humanoid/, bench/ or the CLI."""
-    rooms = ("balance", "humanoid", "bench", "cli")
+    """The posture core never reaches into balance/, humanoid/, bench/, the viewer or the CLI."""
+    rooms = ("balance", "humanoid", "bench", "cli", "viewer")
     core = [m for m in graph if m != "reach_jax" and G.room(m) not in rooms]
     assert "reach_jax.selection" in core and "reach_jax.balance.tune" not in core
     bad = {m: sorted(d) for m in core for d in [{x for x in graph[m] if G.room(x) in rooms}] if d}

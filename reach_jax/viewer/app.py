@@ -22,7 +22,7 @@ import numpy as np
 
 from reach_jax.viewer import scene
 from reach_jax.viewer.playback import CONTROLLERS, SCENARIOS, balance_run, frame
-from reach_jax.viewer.query import HAND_MODES, PostureQuery
+from reach_jax.viewer.query import PostureQuery
 
 _BONE_RGB = (40, 90, 200)
 _ELLIPSOID_RGB = {"right": (240, 150, 40), "left": (160, 80, 220)}
@@ -66,7 +66,7 @@ class Viewer:
         self._threads = [x for x in self._threads if x.is_alive()] + [t]
         return t
 
-    def warm_in_background(self, hands=("left", "both")) -> None:
+    def warm_in_background(self, hands) -> None:
         """Compile the queries of the other hand modes in a helper thread (the first drag need not wait)."""
         self._start(self.query.warm, "reach-jax-warm", hands)
 
@@ -115,8 +115,9 @@ class Viewer:
     def _build_scene(self) -> None:
         s = self.server.scene
         s.set_up_direction("+z")
-        self.server.initial_camera.position = (1.6, -2.2, 1.6)
-        self.server.initial_camera.look_at = (0.2, -0.1, 0.7)
+        h = float(self.query.robot.theta01)  # the hip's height sets the scale of the view
+        self.server.initial_camera.position = (2.0 * h, -2.8 * h, 2.0 * h)
+        self.server.initial_camera.look_at = (0.25 * h, -0.1 * h, 0.85 * h)
         s.add_grid("/floor", width=3.0, height=3.0, cell_size=0.1, section_size=0.5, position=(0.0, 0.0, 0.0))
         q = self.query
         first = q.standing(
@@ -130,6 +131,12 @@ class Viewer:
                                         thickness=0.008)  # fmt: skip
         self.support = s.add_line_segments("/robot/support", scene.support_outline(first.points), (30, 150, 60),
                                            thickness=0.012)  # fmt: skip
+        self.meshes = []
+        if q.body is not None:  # a Menagerie robot: its own meshes, posed whole-body
+            pos, quat = q.body.pose(q.body.home())
+            for i, mesh in enumerate(q.body.meshes()):
+                self.meshes.append(s.add_mesh_simple(f"/body/{mesh.name}", mesh.vertices, mesh.faces, color=mesh.rgb,
+                                                     position=pos[i], wxyz=quat[i]))  # fmt: skip
         self.ellipsoids = {}
         for h in ("right", "left"):
             v, f = scene.ellipsoid_mesh(np.zeros(3), 0.05 * np.eye(3))
@@ -137,7 +144,7 @@ class Viewer:
                                                    opacity=0.45, visible=False)  # fmt: skip
         self.gizmos = {}
         for h in ("right", "left"):
-            g = s.add_transform_controls(f"/target_{h}", scale=0.25, disable_rotations=True,
+            g = s.add_transform_controls(f"/target_{h}", scale=0.35 * q.reach(), disable_rotations=True,
                                          position=tuple(q.default_target(h)), visible=h == "right")  # fmt: skip
             g.on_update(lambda _e, h=h: self._gizmo_moved(h))
             s.add_icosphere(f"/target_{h}/marker", radius=0.02, color=(220, 30, 30))  # moves with the gizmo
@@ -159,8 +166,11 @@ class Viewer:
         gui = self.server.gui
         tabs = gui.add_tab_group()
         with tabs.add_tab("Posture"):
-            self.gui_hand = gui.add_dropdown("hand", HAND_MODES, initial_value="right")
-            self.gui_mm = gui.add_slider("mm_des", min=0.005, max=0.08, step=0.001, initial_value=0.04)
+            q = self.query
+            self.gui_hand = gui.add_dropdown("hand", q.hand_modes, initial_value="right")
+            step = max(1e-4, round(q.mm_max / 200, 4))
+            self.gui_mm = gui.add_slider("mm_des", min=step, max=round(1.2 * q.mm_max, 4), step=step,
+                                         initial_value=q.mm_default)  # fmt: skip
             self.gui_w = [gui.add_slider(f"W_S {k}", min=0.1, max=100.0, step=0.1, initial_value=1.0)
                           for k in ("θ1 height", "θ2 pitch", "θ3 yaw")]  # fmt: skip
             self.gui_target = {h: gui.add_vector3(f"{h} target (m)", tuple(self.query.default_target(h)), step=0.01)
@@ -170,6 +180,7 @@ class Viewer:
             self.gui_ms = gui.add_number("solve (ms)", 0.0, disabled=True)
             self.gui_ws = gui.add_checkbox("workspace", False)
             self.gui_ws_by = gui.add_dropdown("colour by", ("status", "mm"), initial_value="status")
+            self.gui_simple = gui.add_checkbox("simplified model", q.body is None)
         with tabs.add_tab("Balance"):
             self.gui_scenario = gui.add_dropdown("scenario", SCENARIOS, initial_value="lift-release")
             self.gui_ctrl = gui.add_dropdown("controller", CONTROLLERS, initial_value="paper")
@@ -185,9 +196,11 @@ class Viewer:
             self.gui_target[h].on_update(lambda _e, h=h: self._typed(h))
         self.gui_ws.on_update(lambda _e: self._show_workspace())
         self.gui_ws_by.on_update(lambda _e: self._show_workspace())
+        self.gui_simple.on_update(lambda _e: self._show_simplified())
         self.gui_sim.on_click(lambda _e: self._start(self._simulate, "reach-jax-balance"))
         self.gui_time.on_update(lambda _e: self._draw_frame())
         self.gui_play.on_update(lambda _e: self._start(self._play, "reach-jax-play") if self.gui_play.value else None)
+        self._show_simplified()
 
     def _gizmo_moved(self, hand: str) -> None:
         p = tuple(float(v) for v in self.gizmos[hand].position)
@@ -208,6 +221,10 @@ class Viewer:
             self.gizmos[h].visible = on
             self.gui_target[h].visible = on
         self.changed()
+
+    def _show_simplified(self) -> None:
+        for node in (self.bones, self.joints):
+            node.visible = bool(self.gui_simple.value)
 
     # -- the worker ------------------------------------------------------------------------------------
 
@@ -230,6 +247,10 @@ class Viewer:
                 self._idle.set()
 
     def _draw(self, a) -> None:
+        if a.qpos is not None:
+            pos, quat = self.query.body.pose(a.qpos)
+            for i, node in enumerate(self.meshes):
+                node.position, node.wxyz = pos[i], quat[i]
         self.bones.points = scene.skeleton_segments(a.points).astype(np.float32)
         self.bones.colors = np.asarray(_BONE_RGB if a.ok else scene.STANDING_RGB, np.uint8)
         self.joints.points = scene.joint_points(a.points).astype(np.float32)
@@ -311,18 +332,14 @@ def serve(robot: str = "drc-hubo", host: str = "127.0.0.1", port: int = 8080, wo
           on_ready=None) -> bool:  # fmt: skip
     """Start the viewer and serve until Ctrl-C, then stop. ``on_ready(viewer, warm_s, drag_ms)`` is called once
     the query is compiled (the CLI prints the address there). Returns :meth:`Viewer.close`'s answer."""
-    from reach_jax.errors import UnknownNameError
-
-    if robot != "drc-hubo":
-        raise UnknownNameError(f"robot: {robot!r}: the viewer shows 'drc-hubo' (G1 and Apollo are not in it yet)")
-    query = PostureQuery()
+    query = PostureQuery(robot)
     t0 = time.perf_counter()
-    warm_s = query.warm(("right",))  # the others compile in the background, while the user looks
+    query.warm(("right",))  # the others compile in the background, while the user looks
     drag_ms = float(np.median([query.solve({"right": query.default_target("right")}).solve_ms for _ in range(5)]))
     warm_s = time.perf_counter() - t0
     v = Viewer(query, host=host, port=port, workspace_n=workspace_n)
     v.wait_idle(60)
-    v.warm_in_background()
+    v.warm_in_background(tuple(h for h in query.hand_modes if h != "right"))
     if on_ready is not None:
         on_ready(v, warm_s, drag_ms)
     try:

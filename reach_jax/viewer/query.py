@@ -17,6 +17,9 @@ import numpy as np
 
 from reach_jax.errors import InvalidParameterError, UnknownNameError
 
+ROBOTS = ("drc-hubo", "g1", "apollo")
+"""Robots the viewer shows: the paper's simplified DRC-Hubo, and two MuJoCo Menagerie humanoids (their meshes)."""
+
 HAND_MODES = ("right", "left", "both")
 """Which hands reach: one, or both at once (one pelvis posture, :func:`~reach_jax.batch.select_postures_two_hands`)."""
 
@@ -41,6 +44,7 @@ class Answer:
             linear-velocity ellipsoid J_v J_vᵀ, scaled by :data:`ELLIPSOID_SCALE`; only for reaching hands
             of a valid posture.
         targets: hand name -> (3,) the target asked for. solve_ms: wall time of the query (ms).
+        qpos: a Menagerie robot's whole-body posture (nq,) (the keyframe when not ok); None for DRC-Hubo.
     """
 
     status: str
@@ -54,6 +58,7 @@ class Answer:
     ellipsoids: dict
     targets: dict
     solve_ms: float
+    qpos: np.ndarray | None = None
 
     def summary(self) -> str:
         """One line for the status panel."""
@@ -63,37 +68,68 @@ class Answer:
         return f"{self.status}: manipulability {mm} ({self.solve_ms:.0f} ms)"
 
 
+def robot_by_name(name: str):
+    """The :class:`~reach_jax.robot.HumanoidModel` of a name of :data:`ROBOTS`."""
+    if name == "drc-hubo":
+        from reach_jax.robot import drc_hubo
+
+        return drc_hubo()
+    if name in ("g1", "apollo"):
+        from reach_jax import humanoid
+
+        return getattr(humanoid, name)()
+    raise UnknownNameError(f"robot: {name!r} is not one of {ROBOTS}")
+
+
 class PostureQuery:
-    """Warm, one-target posture queries on a robot of :mod:`reach_jax.robot` (default DRC-Hubo).
+    """Warm, one-target posture queries on a robot (default DRC-Hubo).
 
     Args:
-        robot: a :class:`~reach_jax.robot.HumanoidModel`; default :func:`~reach_jax.robot.drc_hubo`.
+        robot: a name of :data:`ROBOTS` or a :class:`~reach_jax.robot.HumanoidModel`. A model from an MJCF
+            (G1, Apollo) is also posed whole-body (:class:`~reach_jax.viewer.body.MeshBody`) and reaches with
+            one hand at a time.
         dtype: float dtype of the queries (float32: the speed the viewer needs).
     """
 
     def __init__(self, robot=None, dtype=np.float32):
-        from reach_jax.robot import drc_hubo
         from reach_jax.table import reach_table
 
-        self.robot = robot if robot is not None else drc_hubo()
-        self.robot.validate()
+        robot = robot_by_name(robot if robot is not None else "drc-hubo") if not hasattr(robot, "arm") else robot
+        self.robot = robot.validate()
         self.dtype = np.dtype(dtype)
         self.tables = {h: reach_table(self.robot, h) for h in ("right", "left")}
+        self.body = None
+        if self.robot.source is not None:
+            from reach_jax.viewer.body import MeshBody
+
+            self.body = MeshBody(self.robot)
+        self.hand_modes = HAND_MODES if self.body is None else ("right", "left")
+        best = float(np.max(np.asarray(self.tables["right"].mm)))
+        self.mm_max = best
+        """The table's largest manipulability (the most a query may ask)."""
+        self.mm_default = 0.04 if self.robot.source is None else round(0.7 * best, 4)
+        """mm_des at start: the paper's 0.04 for DRC-Hubo, 70 % of the table's best for a Menagerie robot."""
+
+    def reach(self) -> float:
+        """The longest shoulder-to-palm distance of the table (m)."""
+        return float(np.max(np.asarray(self.tables["right"].distances)))
 
     def default_target(self, hand: str = "right") -> np.ndarray:
-        """A target in front of the shoulder, reachable standing (m)."""
-        side = -1.0 if hand == "right" else 1.0
-        return np.array([0.35, side * 0.3, float(self.robot.theta01) + 0.1])
+        """A target in front of and below the shoulder at 80 % of the arm's reach, reachable standing (m)."""
+        from reach_jax.kinematics import shoulder_position
+
+        sh = np.asarray(shoulder_position(np.zeros(3, np.float32), self.robot, hand), np.float64)
+        return sh + 0.8 * self.reach() * np.array([0.8, 0.0, -0.6])
 
     def warm(self, hands=HAND_MODES) -> float:
         """Compile the programs a query runs for the hand modes ``hands``; returns the seconds it took."""
         t0 = time.perf_counter()
         for hand in hands:
-            self.solve({h: self.default_target(h) for h in ("right", "left")}, hand=hand)
+            self.solve({h: self.default_target(h) for h in ("right", "left")}, hand=hand, mm_des=self.mm_default)
         self._skeleton(np.zeros(3), {})  # the drawing's program (a standing answer draws it too)
         return time.perf_counter() - t0
 
-    def solve(self, targets: dict, hand: str = "right", mm_des: float = 0.04, weights=(1.0, 1.0, 1.0)) -> Answer:
+    def solve(self, targets: dict, hand: str = "right", mm_des: float | None = None, weights=(1.0, 1.0, 1.0)) -> Answer:
         """The posture for ``targets`` (hand name -> (3,) m) with the hands of ``hand`` reaching.
 
         Raises :class:`~reach_jax.errors.UnknownNameError` for an unknown hand mode and
@@ -105,8 +141,9 @@ class PostureQuery:
         from reach_jax.batch import select_postures, select_postures_two_hands
         from reach_jax.status import Status
 
-        if hand not in HAND_MODES:
-            raise UnknownNameError(f"hand: {hand!r} is not one of {HAND_MODES}")
+        if hand not in self.hand_modes:
+            raise UnknownNameError(f"hand: {hand!r} is not one of {self.hand_modes} for {self.robot.name}")
+        mm_des = self.mm_default if mm_des is None else float(mm_des)
         if not (np.isfinite(mm_des) and mm_des > 0):
             raise InvalidParameterError(f"mm_des={mm_des!r} must be a finite manipulability > 0")
         w = np.asarray(weights, np.float64)
@@ -138,8 +175,10 @@ class PostureQuery:
         g = _geometry(*self._f32(theta, q), self.robot)
         points = {k: np.asarray(v, np.float64) for k, v in g["points"].items()}
         ell = {h: _ellipsoid(g, h) for h in hands}
+        qpos = None if self.body is None else self.body.posture(theta, q[hand], tgt[hand], hand)
         return Answer(status.name, True, status.meaning, theta, q, dict(zip(hands, mm.tolist())),
-                      dict(zip(hands, err.tolist())), points, ell, tgt, 1e3 * (time.perf_counter() - t0))  # fmt: skip
+                      dict(zip(hands, err.tolist())), points, ell, tgt, 1e3 * (time.perf_counter() - t0),
+                      qpos)  # fmt: skip
 
     def ellipsoid(self, theta, q, hand: str) -> tuple[np.ndarray, np.ndarray]:
         """(centre (3,), semi-axes (3, 3) as columns) of the palm's linear-velocity ellipsoid, world frame (m).
@@ -152,7 +191,7 @@ class PostureQuery:
         g = _geometry(*self._f32(theta, qs), self.robot)
         return _ellipsoid(g, hand)
 
-    def workspace(self, n: int = 10_000, hand: str = "right", mm_des: float = 0.04, seed: int = 0):
+    def workspace(self, n: int = 10_000, hand: str = "right", mm_des: float | None = None, seed: int = 0):
         """``n`` random targets in a box around the shoulder, solved in one batch.
 
         Returns ``(targets (n, 3) m, status (n,) int codes, mm (n,))``, mm NaN where no valid posture.
@@ -166,9 +205,10 @@ class PostureQuery:
             raise UnknownNameError(f"workspace hand: {hand!r} is not 'right' or 'left'")
         if not isinstance(n, (int, np.integer)) or n < 1:
             raise InvalidParameterError(f"workspace size n={n!r} must be a positive integer")
-        c = self.default_target(hand) + np.array([0.0, 0.0, 0.0])
+        mm_des = self.mm_default if mm_des is None else float(mm_des)
+        c, r = self.default_target(hand), self.reach()
         rng = np.random.default_rng(seed)
-        pts = c + rng.uniform([-0.45, -0.5, -0.6], [0.45, 0.5, 0.5], (int(n), 3))
+        pts = c + r * rng.uniform([-0.65, -0.7, -0.85], [0.65, 0.7, 0.7], (int(n), 3))
         pts[:, 2] = np.maximum(pts[:, 2], 0.02)
         sol = select_postures(pts.astype(self.dtype), mm_des, robot=self.robot, hand=hand, table=self.tables[hand])
         jax.block_until_ready(sol.status)
@@ -192,8 +232,9 @@ class PostureQuery:
         nan = {h: float("nan") for h in tgt}
         z = np.zeros(3)
         points = self._skeleton(z, {})
+        qpos = None if self.body is None else self.body.home()
         return Answer(status, False, meaning, z, {h: np.zeros(7) for h in tgt}, nan, dict(nan), points, {}, tgt,
-                      1e3 * (time.perf_counter() - t0))  # fmt: skip
+                      1e3 * (time.perf_counter() - t0), qpos)  # fmt: skip
 
 
 def _geometry_impl(theta, q_right, q_left, robot):
