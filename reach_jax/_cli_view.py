@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
                        description="Serve the viewer (viser) until Ctrl-C. Needs the [viewer] extra: "
                                    "pip install -e '.[viewer]'.")  # fmt: skip
     v.add_argument("--robot", choices=ROBOTS, default="drc-hubo",
-                   help="the robot: the paper's simplified DRC-Hubo (default), or a Menagerie G1 / Apollo with its meshes")  # fmt: skip
+                   help="the paper's simplified DRC-Hubo (default), or a Menagerie G1 / Apollo (meshes)")  # fmt: skip
     v.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     v.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
     v.add_argument("--workspace", type=int, default=10_000, metavar="N",

@@ -57,11 +57,11 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--rebuild", action="store_true", help="ignore the cache")
     t.add_argument("--json", action="store_true", help="print JSON")
 
-    b = sub.add_parser("bench", help="benchmarks: posture, full, table, rollout, tune, energy, all",
+    b = sub.add_parser("bench", help="benchmarks: posture, full, table, rollout, tune, energy, view, all",
                        description="Compile and run time apart, median [min–max] of --repeat calls, peers side by "
                                    "side. Figures and how they were taken: benchmarks/RESULTS.md.")  # fmt: skip
-    b.add_argument("what", choices=["posture", "full", "table", "rollout", "tune", "energy", "all"],
-                   help="which benchmark (all: every one in turn)")  # fmt: skip
+    b.add_argument("what", choices=["posture", "full", "table", "rollout", "tune", "energy", "view", "all"],
+                   help="which benchmark (all: every one in turn but view, which needs [viewer])")  # fmt: skip
     b.add_argument("--batch", type=int, nargs="+", help="batch sizes (posture, full, rollout); default per benchmark")
     b.add_argument("--dtype", choices=["float32", "float64"], default="float32", help="float type (default float32)")
     b.add_argument("--device", choices=["cpu", "gpu"], help="run on this JAX backend (default: JAX's default)")
@@ -86,6 +86,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--steps", type=int, help="tune: adam steps (default 20)")
     g.add_argument("--train", type=int, help="tune: training scenarios (default 6)")
     g.add_argument("--energy-targets", type=int, help="energy: targets (default 1000)")
+    g = b.add_argument_group("view")
+    g.add_argument("--robot", choices=("drc-hubo", "g1", "apollo"), help="view: the robot dragged (default drc-hubo)")
     b.add_argument("--rollout-batch", type=int, nargs="+", help=argparse.SUPPRESS)  # old name of --batch for rollout
 
     from reach_jax import _cli_balance, _cli_view
@@ -535,6 +537,8 @@ def _batches_for(what: str, args):
 def _bench_kw(what: str, args) -> dict:
     """The benchmark-specific options the user gave (None: the benchmark's default)."""
     kw = {}
+    if what == "view" and args.robot is not None:
+        kw["robot"] = args.robot
     if what == "posture":
         from reach_jax.bench.posture import PeerPlan
 

@@ -13,6 +13,7 @@ import math
 from reach_jax.errors import ReachJaxError
 
 BENCHMARKS = ("posture", "full", "table", "rollout", "tune", "energy")
+"""What ``bench all`` runs; ``view`` (the viewer's drag latency) is apart: it needs the ``[viewer]`` extra."""
 
 QUICK_TABLE = dict(distances=(0.30, 0.45, 0.60, 0.70), angles=(-0.5236, 0.0, 0.5236))
 """A 108-cell reach table (4 distances × 3³ orientations) for the quick runs."""
@@ -26,6 +27,15 @@ def run(what: str, quick: bool = False, dtype: str = "float32", repeat: int | No
         log=print, **kw) -> dict:  # fmt: skip
     """One benchmark by name with the CLI's defaults (or :data:`QUICK` sizes); ``kw`` overrides them."""
     from reach_jax.bench import energy, posture, rollout, table, tune
+
+    if what == "view":
+        try:
+            import viser  # noqa: F401
+        except ImportError:
+            raise ReachJaxError("bench view needs viser: pip install -e '.[viewer]'") from None
+        from reach_jax.bench import view
+
+        return view.bench_view(drags=10 if quick else 50, log=log, **kw)
 
     rep = repeat if repeat is not None else (1 if quick else None)
     if what == "posture":
@@ -55,7 +65,7 @@ def run(what: str, quick: bool = False, dtype: str = "float32", repeat: int | No
         args = dict(n=16, payloads=(5.0,), grad_batch=8, grad_objectives=("displacement",)) if quick else {}
         args.update(kw)
         return energy.bench_energy(dtype=dtype, repeat=rep or 3, log=log, **args)
-    raise ReachJaxError(f"unknown benchmark {what!r}; one of {', '.join(BENCHMARKS)} or 'all'")
+    raise ReachJaxError(f"unknown benchmark {what!r}; one of {', '.join(BENCHMARKS)}, 'view' or 'all'")
 
 
 def _quick_table():

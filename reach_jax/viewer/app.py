@@ -97,6 +97,15 @@ class Viewer:
                 "ellipsoids": {h: m.visible for h, m in self.ellipsoids.items()},
                 "solve_ms": None if a is None else a.solve_ms}  # fmt: skip
 
+    def show(self, height: int = 520):
+        """The live viewer inline in Jupyter (an IFrame on this server: drags and sliders work there too).
+
+        ``self.server.scene.show()`` embeds a static snapshot of the scene instead (the whole web client,
+        several MB, inside the notebook)."""
+        from IPython.display import IFrame
+
+        return IFrame(f"http://127.0.0.1:{self.port}/", width="100%", height=height)
+
     def close(self, timeout: float = 5.0) -> bool:
         """Stop the worker and the server. Returns False when a helper thread is still inside a compile
         after ``timeout`` s (the process should then end with ``os._exit``, not tear XLA down under it)."""
@@ -129,8 +138,8 @@ class Viewer:
                                         (20, 20, 30), point_size=0.04, point_shape="circle")  # fmt: skip
         self.feet = s.add_line_segments("/robot/feet", scene.feet_outline(first.points), (60, 60, 60),
                                         thickness=0.008)  # fmt: skip
-        self.support = s.add_line_segments("/robot/support", scene.support_outline(first.points), (30, 150, 60),
-                                           thickness=0.012)  # fmt: skip
+        sup = scene.support_outline(first.points) if q.body is None else scene.polygon_outline(q.body.support())
+        self.support = s.add_line_segments("/robot/support", sup, (30, 150, 60), thickness=0.012)
         self.meshes = []
         if q.body is not None:  # a Menagerie robot: its own meshes, posed whole-body
             pos, quat = q.body.pose(q.body.home())
@@ -149,10 +158,10 @@ class Viewer:
             g.on_update(lambda _e, h=h: self._gizmo_moved(h))
             s.add_icosphere(f"/target_{h}/marker", radius=0.02, color=(220, 30, 30))  # moves with the gizmo
             self.gizmos[h] = g
-        self.cloud = s.add_point_cloud("/workspace", np.zeros((1, 3), np.float32), (0, 0, 0), point_size=0.012,
-                                       visible=False)  # fmt: skip
+        self.cloud = s.add_point_cloud("/workspace", np.zeros((1, 3), np.float32), (0, 0, 0), point_size=0.006,
+                                       precision="float32", visible=False)  # fmt: skip
         self.zmp = s.add_point_cloud("/balance/zmp", np.zeros((1, 3), np.float32), (220, 30, 30), point_size=0.04,
-                                     point_shape="circle", visible=False)  # fmt: skip
+                                     point_shape="circle", precision="float32", visible=False)  # fmt: skip
         self.trail = s.add_line_segments("/balance/trail", np.zeros((1, 2, 3)), (220, 30, 30), thickness=0.006,
                                          visible=False)  # fmt: skip
         self.pole = s.add_line_segments("/balance/pole", np.zeros((1, 2, 3)), (60, 60, 200), thickness=0.03,
@@ -180,6 +189,8 @@ class Viewer:
             self.gui_ms = gui.add_number("solve (ms)", 0.0, disabled=True)
             self.gui_ws = gui.add_checkbox("workspace", False)
             self.gui_ws_by = gui.add_dropdown("colour by", ("status", "mm"), initial_value="status")
+            self.gui_ws_text = gui.add_text("reached", f"{self.workspace_n} targets, solved when first shown",
+                                            disabled=True)  # fmt: skip
             self.gui_simple = gui.add_checkbox("simplified model", q.body is None)
         with tabs.add_tab("Balance"):
             self.gui_scenario = gui.add_dropdown("scenario", SCENARIOS, initial_value="lift-release")
@@ -223,7 +234,7 @@ class Viewer:
         self.changed()
 
     def _show_simplified(self) -> None:
-        for node in (self.bones, self.joints):
+        for node in (self.bones, self.joints, self.feet):
             node.visible = bool(self.gui_simple.value)
 
     # -- the worker ------------------------------------------------------------------------------------
@@ -273,12 +284,12 @@ class Viewer:
             self.cloud.visible = False
             return
         if self._workspace is None:
-            self.gui_status.value = f"solving {self.workspace_n} workspace targets (the first time compiles) …"
+            self.gui_ws_text.value = f"solving {self.workspace_n} targets (the first time compiles) …"
             with self._lock:
                 hand = "left" if self.gui_hand.value == "left" else "right"
                 self._workspace = self.query.workspace(self.workspace_n, hand=hand, mm_des=float(self.gui_mm.value))
             ok = int(np.sum(np.isfinite(self._workspace[2])))
-            self.gui_status.value = f"workspace: {ok} of {self.workspace_n} targets reached"
+            self.gui_ws_text.value = f"{ok} of {self.workspace_n} targets reached"
         pts, status, mm = self._workspace
         self.cloud.points = pts.astype(np.float32)
         self.cloud.colors = scene.workspace_colors(status, mm, self.gui_ws_by.value)

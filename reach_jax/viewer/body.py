@@ -72,6 +72,10 @@ class MeshBody:
         mujoco.mj_kinematics(m, d)
         return d.site_xpos[self.rig.palm_site[hand]] - self.shift
 
+    def support(self) -> np.ndarray:
+        """(K, 2) the support polygon of both feet at the reference pose, posture frame (m, counter-clockwise)."""
+        return np.asarray(self.rig.support, np.float64) - self.shift[:2]
+
     def home(self) -> np.ndarray:
         """The keyframe ``qpos`` (the standing posture drawn when there is no valid one)."""
         return np.array(self.rig.qpos_home, np.float64)

@@ -208,7 +208,7 @@ class PostureQuery:
         mm_des = self.mm_default if mm_des is None else float(mm_des)
         c, r = self.default_target(hand), self.reach()
         rng = np.random.default_rng(seed)
-        pts = c + r * rng.uniform([-0.65, -0.7, -0.85], [0.65, 0.7, 0.7], (int(n), 3))
+        pts = c + r * rng.uniform([-1.0, -1.2, -1.3], [1.0, 1.2, 1.0], (int(n), 3))
         pts[:, 2] = np.maximum(pts[:, 2], 0.02)
         sol = select_postures(pts.astype(self.dtype), mm_des, robot=self.robot, hand=hand, table=self.tables[hand])
         jax.block_until_ready(sol.status)

@@ -52,6 +52,12 @@ def support_outline(points: dict) -> np.ndarray:
     return rectangle(((x0 + x1) / 2, (y0 + y1) / 2), x1 - x0, y1 - y0, z=0.002)
 
 
+def polygon_outline(xy, z: float = 0.002) -> np.ndarray:
+    """(K, 2, 3) the edges of the closed polygon with vertices ``xy`` (K, 2) (m), e.g. a robot's support polygon."""
+    p = np.concatenate([np.asarray(xy, np.float64), np.full((len(xy), 1), z)], axis=1)
+    return np.stack([p, np.roll(p, -1, axis=0)], axis=1)
+
+
 def box_outline(x_min: float, x_max: float, y_min: float, y_max: float, z: float = 0.002) -> np.ndarray:
     """(4, 2, 3) the edges of the rectangle (x_min, x_max, y_min, y_max) (m), e.g. a balance model's soles."""
     return rectangle(((x_min + x_max) / 2, (y_min + y_max) / 2), x_max - x_min, y_max - y_min, z)

@@ -180,3 +180,45 @@ def test_a_menagerie_robot_is_posed_whole_body_with_its_palm_on_the_target():
     np.testing.assert_array_equal(bad.qpos, q.body.home())
     with pytest.raises(UnknownNameError):
         q.solve({"right": target, "left": target}, hand="both")
+
+
+def test_bench_view_gives_finite_figures_on_valid_drags():
+    pytest.importorskip("viser")
+    from reach_jax.bench import suite
+
+    res = suite.run("view", quick=True, log=lambda *a: None)
+    assert suite.check("view", res) == []
+    assert res["valid"] == 1.0 and res["p95_ms"] > 0  # the drag path stays in front of the shoulder
+
+
+def test_polygon_outline_is_closed():
+    xy = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]])
+    e = scene.polygon_outline(xy)
+    assert e.shape == (3, 2, 3)
+    np.testing.assert_allclose(e[:, 0, :2], xy)
+    np.testing.assert_allclose(e[:, 1, :2], np.roll(xy, -1, axis=0))
+
+
+def test_the_balance_tab_plays_back_a_rollout(query):
+    pytest.importorskip("viser")
+    from reach_jax.viewer.app import Viewer
+
+    v = Viewer(query, port=0)
+    try:
+        v.gui_scenario.value, v.gui_ctrl.value = "push", "paper"
+        v._simulate()  # what the "simulate" button runs (in a helper thread)
+        r = v.run
+        assert r is not None and r.scenario == "push" and r.t.size > 100
+        assert np.isfinite(r.zmp).all() and r.held and "held" in v.gui_bal.value
+        assert v.gui_time.max == pytest.approx(r.t[-1]) and not v.gui_time.disabled
+        for t in (0.0, 0.45, r.t[-1]):
+            v.gui_time.value = float(t)
+            v._draw_frame()
+            f = playback.frame(r, float(t))
+            np.testing.assert_allclose(np.asarray(v.zmp.points)[0], f["zmp"], atol=1e-6)
+        # the ZMP moves under the push: the drawn point is not a constant
+        assert np.ptp(r.zmp[:, 0]) > 1e-3
+        lo_x, hi_x, lo_y, hi_y = r.support
+        assert np.all((r.zmp[:, 0] > lo_x) & (r.zmp[:, 0] < hi_x) & (r.zmp[:, 1] > lo_y) & (r.zmp[:, 1] < hi_y))
+    finally:
+        assert v.close()
