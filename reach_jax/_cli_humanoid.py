@@ -40,6 +40,7 @@ def add_parsers(sub) -> None:
     r.add_argument("--frame", type=pathlib.Path, help="save one simulated frame, at the lift (PNG)")
     r.add_argument("--video", type=pathlib.Path, help="save the sequence as MP4 (or GIF)")
     r.add_argument("--plot", type=pathlib.Path, help="save ZMP, margin and box height over time (PNG)")
+    r.add_argument("--replay", type=pathlib.Path, help="save the run to play back in `reach-jax view --replay` (.npz)")
     r.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -144,6 +145,10 @@ def remove_cmd(args) -> int:
         out["frame"] = str(removal.save_frame(res, args.frame, t_lift))
     if args.video is not None:
         out["video"] = str(removal.save_video(res, args.video))
+    if args.replay is not None:
+        from reach_jax.humanoid import replay
+
+        out["replay"] = str(replay.save_replay(args.replay, replay.from_result(res, 0, args.mass)))
     if args.json:
         print_json(out)
     else:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import pathlib
 import sys
 
 from reach_jax._cli_common import CLIError
@@ -19,6 +20,12 @@ def add_parser(sub) -> None:
                    help="the paper's simplified DRC-Hubo (default), or a Menagerie G1 / Apollo (meshes)")  # fmt: skip
     v.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     v.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
+    v.add_argument(
+        "--play",
+        type=pathlib.Path,
+        metavar="FILE",
+        help="a removal to play back in the Balance tab (from remove-obstacle --replay; same --robot)",
+    )
     v.add_argument("--workspace", type=int, default=10_000, metavar="N",
                    help="targets of the workspace view (default 10000; solved when first shown)")  # fmt: skip
 
@@ -34,11 +41,18 @@ def view(args: argparse.Namespace) -> int:
         raise CLIError("the viewer needs viser: pip install -e '.[viewer]'") from None
     from reach_jax.viewer.app import serve
 
+    replay = None
+    if args.play is not None:
+        from reach_jax.humanoid.replay import load_replay
+
+        replay = load_replay(args.play)
+
     def ready(v, warm_s: float, drag_ms: float) -> None:
         print(f"reach-jax view: http://{args.host}:{v.port} (Ctrl-C to stop); the query compiled in "
               f"{warm_s:.1f} s, a drag answers in about {drag_ms:.0f} ms", flush=True)  # fmt: skip
 
-    clean = serve(args.robot, host=args.host, port=args.port, workspace_n=args.workspace, on_ready=ready)
+    clean = serve(args.robot, host=args.host, port=args.port, workspace_n=args.workspace, on_ready=ready,
+                  replay=replay)  # fmt: skip
     print("reach-jax view: stopped", file=sys.stderr, flush=True)
     if not clean:  # a helper is inside an XLA compile: tearing the interpreter down under it aborts the process
         sys.stdout.flush()

@@ -23,7 +23,8 @@ from reach_jax._cli_common import CLIError, finite_or_none, note, plural, print_
 from reach_jax.errors import ReachJaxError
 
 HANDS = ("right", "left")
-OUTPUT_OPTIONS = ("out", "plot", "save", "render", "frame", "video")  # every option that names a file to write
+# every option that names a file to write
+OUTPUT_OPTIONS = ("out", "plot", "save", "render", "frame", "video", "replay")
 
 
 def _parser() -> argparse.ArgumentParser:

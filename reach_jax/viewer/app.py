@@ -35,14 +35,19 @@ class Viewer:
         query: a warm (or to be warmed) :class:`PostureQuery`; default DRC-Hubo.
         host, port: where the server listens (default loopback only).
         workspace_n: targets in the workspace batch (solved the first time it is shown).
+        replay: a :class:`~reach_jax.humanoid.replay.Replay` of this robot's removal, played back in the
+            Balance tab (the robot's meshes, the box, the ZMP on the support polygon).
     """
 
     def __init__(self, query: PostureQuery | None = None, host: str = "127.0.0.1", port: int = 8080,
-                 workspace_n: int = 10_000):  # fmt: skip
+                 workspace_n: int = 10_000, replay=None):  # fmt: skip
         import viser
 
         self.query = query if query is not None else PostureQuery()
         self.workspace_n = int(workspace_n)
+        if replay is not None:
+            _check_replay(replay, self.query)
+        self.replay = replay
         with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: the CLI prints its own address line
             self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = self.server.get_port()
@@ -168,6 +173,10 @@ class Viewer:
                                         visible=False)  # fmt: skip
         self.sole = s.add_line_segments("/balance/support", np.zeros((4, 2, 3)), (30, 150, 60), thickness=0.012,
                                         visible=False)  # fmt: skip
+        self.box = None
+        if self.replay is not None:
+            dims = tuple(float(2 * h) for h in self.replay.box_half)
+            self.box = s.add_box("/balance/box", dimensions=dims, color=(190, 120, 50), visible=False)
 
     # -- the GUI ---------------------------------------------------------------------------------------
 
@@ -193,6 +202,8 @@ class Viewer:
                                             disabled=True)  # fmt: skip
             self.gui_simple = gui.add_checkbox("simplified model", q.body is None)
         with tabs.add_tab("Balance"):
+            sources = ("pendulum",) if self.replay is None else ("removal (file)", "pendulum")
+            self.gui_source = gui.add_dropdown("rollout", sources, initial_value=sources[0])
             self.gui_scenario = gui.add_dropdown("scenario", SCENARIOS, initial_value="lift-release")
             self.gui_ctrl = gui.add_dropdown("controller", CONTROLLERS, initial_value="paper")
             self.gui_sim = gui.add_button("simulate")
@@ -210,8 +221,10 @@ class Viewer:
         self.gui_simple.on_update(lambda _e: self._show_simplified())
         self.gui_sim.on_click(lambda _e: self._start(self._simulate, "reach-jax-balance"))
         self.gui_time.on_update(lambda _e: self._draw_frame())
+        self.gui_source.on_update(lambda _e: self._source_changed())
         self.gui_play.on_update(lambda _e: self._start(self._play, "reach-jax-play") if self.gui_play.value else None)
         self._show_simplified()
+        self._source_changed()
 
     def _gizmo_moved(self, hand: str) -> None:
         p = tuple(float(v) for v in self.gizmos[hand].position)
@@ -308,20 +321,43 @@ class Viewer:
         finally:
             self.gui_sim.disabled = False
         r = self.run
-        self.sole.points = scene.box_outline(*r.support).astype(np.float32)
-        for node in (self.zmp, self.trail, self.pole, self.sole):
-            node.visible = True
-        self.gui_time.max = float(r.t[-1])
-        self.gui_time.disabled = False
-        self.gui_play.disabled = False
+        self.gui_source.value = "pendulum"
+        self._source_changed()
         held = "held: the ZMP stayed on the soles" if r.held else "the ZMP left the soles"
         self.gui_bal.value = f"{r.scenario}, {r.controller}: {held} (min margin {1e3 * r.margin.min():.1f} mm)"
         self.gui_time.value = 0.0
         self._draw_frame()
 
-    def _draw_frame(self) -> None:
-        r = self.run
+    def _playing(self):
+        """The rollout the time slider drives: the removal file or the pendulum run (None before a run)."""
+        return self.replay if self.gui_source.value.startswith("removal") else self.run
+
+    def _source_changed(self) -> None:
+        r = self._playing()
+        pendulum = r is None or r is self.run
+        self.gui_scenario.visible = self.gui_ctrl.visible = self.gui_sim.visible = pendulum
+        self.pole.visible = pendulum and r is not None
+        if self.box is not None:
+            self.box.visible = not pendulum
         if r is None:
+            return
+        sole = scene.box_outline(*r.support) if pendulum else scene.polygon_outline(r.support)
+        self.sole.points = sole.astype(np.float32)
+        for node in (self.zmp, self.trail, self.sole):
+            node.visible = True
+        self.gui_time.max = float(r.t[-1])
+        self.gui_time.disabled = self.gui_play.disabled = False
+        if not pendulum:
+            ok = "removed" if r.success else "NOT removed"
+            self.gui_bal.value = f"{r.robot}: {r.mass:g} kg box, {ok}; least ZMP margin {1e3 * r.margin.min():.0f} mm"
+        self._draw_frame()
+
+    def _draw_frame(self) -> None:
+        r = self._playing()
+        if r is None:
+            return
+        if r is self.replay:
+            self._draw_replay(float(self.gui_time.value))
             return
         f = frame(r, float(self.gui_time.value))
         self.zmp.points = f["zmp"][None].astype(np.float32)
@@ -329,26 +365,38 @@ class Viewer:
         top = np.array([f["u"][0], f["u"][1], r.com_height])
         self.pole.points = np.array([[[0.0, 0.0, 0.0], top]], np.float32)
 
+    def _draw_replay(self, t: float) -> None:
+        r = self.replay
+        f = frame(r, t)
+        pos, quat = self.query.body.pose(r.qpos[f["k"]])
+        for i, node in enumerate(self.meshes):
+            node.position, node.wxyz = pos[i], quat[i]
+        self.box.position = tuple(r.box[f["k"]])
+        self.zmp.points = f["zmp"][None].astype(np.float32)
+        self.trail.points = f["trail"].astype(np.float32)
+
     def _play(self) -> None:
         t0 = time.perf_counter() - float(self.gui_time.value)
-        while self.gui_play.value and self.run is not None and not self._stop.is_set():
+        while self.gui_play.value and self._playing() is not None and not self._stop.is_set():
             t = time.perf_counter() - t0
-            if t > float(self.run.t[-1]):
+            if t > float(self._playing().t[-1]):
                 t0, t = time.perf_counter(), 0.0
             self.gui_time.value = round(t, 2)
             time.sleep(1 / 30)
 
 
 def serve(robot: str = "drc-hubo", host: str = "127.0.0.1", port: int = 8080, workspace_n: int = 10_000,
-          on_ready=None) -> bool:  # fmt: skip
+          on_ready=None, replay=None) -> bool:  # fmt: skip
     """Start the viewer and serve until Ctrl-C, then stop. ``on_ready(viewer, warm_s, drag_ms)`` is called once
     the query is compiled (the CLI prints the address there). Returns :meth:`Viewer.close`'s answer."""
     query = PostureQuery(robot)
+    if replay is not None:
+        _check_replay(replay, query)  # before the compile
     t0 = time.perf_counter()
     query.warm(("right",))  # the others compile in the background, while the user looks
     drag_ms = float(np.median([query.solve({"right": query.default_target("right")}).solve_ms for _ in range(5)]))
     warm_s = time.perf_counter() - t0
-    v = Viewer(query, host=host, port=port, workspace_n=workspace_n)
+    v = Viewer(query, host=host, port=port, workspace_n=workspace_n, replay=replay)
     v.wait_idle(60)
     v.warm_in_background(tuple(h for h in query.hand_modes if h != "right"))
     if on_ready is not None:
@@ -359,3 +407,11 @@ def serve(robot: str = "drc-hubo", host: str = "127.0.0.1", port: int = 8080, wo
     except KeyboardInterrupt:
         pass
     return v.close()
+
+
+def _check_replay(replay, query: PostureQuery) -> None:
+    from reach_jax.errors import InvalidParameterError
+
+    if query.body is None or replay.robot != query.robot.name or replay.qpos.shape[1] != query.body.rig.m.nq:
+        raise InvalidParameterError(f"the replay is of {replay.robot!r}, the viewer shows {query.robot.name!r}: "
+                                    "start it with that robot's --robot")  # fmt: skip

@@ -59,13 +59,16 @@ def balance_run(scenario: str = "lift-release", controller: str = "paper", durat
                bool(np.all(margin > 0)))  # fmt: skip
 
 
-def frame(run: Run, t: float, trail: float = 1.0) -> dict:
-    """What time ``t`` (s) draws: ``k`` the tick, ``zmp`` (3,) on the floor, ``trail`` (K, 2, 3) segments of
-    the ZMP over the last ``trail`` s, ``u`` (3,) the COM reference on the floor, ``force`` (3,) N, ``margin`` m."""
+def frame(run, t: float, trail: float = 1.0) -> dict:
+    """What time ``t`` (s) of a :class:`Run` (or a :class:`~reach_jax.humanoid.replay.Replay`) draws: ``k`` the
+    tick, ``zmp`` (3,) on the floor, ``trail`` (K, 2, 3) segments of the ZMP over the last ``trail`` s, ``u`` (3,)
+    the COM reference on the floor and ``force`` (3,) N (None for a replay), ``margin`` m."""
     k = int(np.clip(np.searchsorted(run.t, t, side="right") - 1, 0, run.t.size - 1))
     k0 = int(np.searchsorted(run.t, run.t[k] - trail))
     pts = np.concatenate([run.zmp[k0 : k + 1], np.full((k + 1 - k0, 1), 0.003)], axis=1)
     segs = np.stack([pts[:-1], pts[1:]], axis=1) if pts.shape[0] > 1 else np.zeros((1, 2, 3))
     floor = lambda p: np.array([p[0], p[1], 0.003])  # noqa: E731
-    return {"k": k, "t": float(run.t[k]), "zmp": floor(run.zmp[k]), "trail": segs, "u": floor(run.u[k]),
-            "force": run.force[k], "margin": float(run.margin[k])}  # fmt: skip
+    u, force = getattr(run, "u", None), getattr(run, "force", None)  # a removal replay logs neither
+    return {"k": k, "t": float(run.t[k]), "zmp": floor(run.zmp[k]), "trail": segs,
+            "u": None if u is None else floor(u[k]), "force": None if force is None else force[k],
+            "margin": float(run.margin[k])}  # fmt: skip

@@ -106,7 +106,7 @@ def test_key_targets_follow_the_sequence(sim):
     assert k[4, 2] == pytest.approx(grip[0, 2])
 
 
-def test_removal_sequence_removes_a_3kg_box(sim):
+def test_removal_sequence_removes_a_3kg_box(sim, tmp_path):
     """The whole sequence (10.9 s, MJX) for a nominal 3 kg box with the default cooperative controller: the box
     is lifted and ends outside the path, the robot stands, its feet stay down, the ZMP stays inside the feet."""
     from reach_jax.humanoid import removal
@@ -120,6 +120,15 @@ def test_removal_sequence_removes_a_3kg_box(sim):
     assert res.max_foot_lift[0] < sim.options.foot_tol and res.max_slip[0] < sim.options.foot_tol
     assert res.peak_zmp_margin[0] > 0.01
     assert res.success[0]
+    # the replay of this run (reach-jax remove-obstacle --replay) holds what the result says about it
+    from reach_jax.humanoid import replay
+
+    rp = replay.load_replay(replay.save_replay(tmp_path / "run.npz", replay.from_result(res, 0, 3.0)))
+    assert rp.success and rp.mass == 3.0 and rp.robot == sim.rig.robot.name
+    assert rp.qpos.shape == (sim.n_steps, sim.rig.m.nq) and rp.t.shape == (sim.n_steps,)
+    np.testing.assert_allclose(rp.box[-1], res.box_final[0], atol=1e-9)
+    assert np.any(np.isclose(rp.margin, res.peak_zmp_margin[0], rtol=0, atol=1e-12))  # its least standing margin
+    np.testing.assert_array_equal(rp.qpos, np.asarray(tr.qpos[0])[:, : sim.rig.m.nq])
 
 
 def test_remove_obstacles_bad_inputs(sim):
