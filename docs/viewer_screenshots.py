@@ -46,7 +46,7 @@ def shot(browser, robot: str, path: pathlib.Path, workspace: bool, replay=None) 
         if replay is not None:  # the Balance tab at the lift: the box in the hand, the ZMP trail on the soles
             page.get_by_text("Balance", exact=True).click()
             v.gui_time.value = round(float(replay.t[int(np.argmax(replay.box[:, 2]))]), 2)
-            v._draw_frame()
+            v.draw_frame()
         time.sleep(4)
         for button in page.locator(".mantine-Notification-closeButton").all():  # "software WebGL" notice
             button.click()

@@ -40,7 +40,7 @@ def add_parsers(sub) -> None:
     r.add_argument("--frame", type=pathlib.Path, help="save one simulated frame, at the lift (PNG)")
     r.add_argument("--video", type=pathlib.Path, help="save the sequence as MP4 (or GIF)")
     r.add_argument("--plot", type=pathlib.Path, help="save ZMP, margin and box height over time (PNG)")
-    r.add_argument("--replay", type=pathlib.Path, help="save the run to play back in `reach-jax view --replay` (.npz)")
+    r.add_argument("--replay", type=pathlib.Path, help="save the run to play back in `reach-jax view --play` (.npz)")
     r.add_argument("--json", action="store_true", help="print the result as JSON")
 
 

@@ -8,8 +8,7 @@ import pathlib
 import sys
 
 from reach_jax._cli_common import CLIError
-
-ROBOTS = ("drc-hubo", "g1", "apollo")  # reach_jax.viewer.query.ROBOTS (not imported: viser is optional)
+from reach_jax.viewer.query import ROBOTS
 
 
 def add_parser(sub) -> None:
@@ -39,6 +38,7 @@ def view(args: argparse.Namespace) -> int:
         import viser  # noqa: F401
     except ImportError:
         raise CLIError("the viewer needs viser: pip install -e '.[viewer]'") from None
+    _check_host(args.host)
     from reach_jax.viewer.app import serve
 
     replay = None
@@ -48,7 +48,8 @@ def view(args: argparse.Namespace) -> int:
         replay = load_replay(args.play)
 
     def ready(v, warm_s: float, drag_ms: float) -> None:
-        print(f"reach-jax view: http://{args.host}:{v.port} (Ctrl-C to stop); the query compiled in "
+        shown = "localhost" if args.host in ("0.0.0.0", "::") else args.host  # every address: this one opens
+        print(f"reach-jax view: http://{shown}:{v.port} (Ctrl-C to stop); the query compiled in "
               f"{warm_s:.1f} s, a drag answers in about {drag_ms:.0f} ms", flush=True)  # fmt: skip
 
     clean = serve(args.robot, host=args.host, port=args.port, workspace_n=args.workspace, on_ready=ready,
@@ -58,3 +59,16 @@ def view(args: argparse.Namespace) -> int:
         sys.stdout.flush()
         os._exit(0)
     return 0
+
+
+def _check_host(host: str) -> None:
+    """An address this machine can listen on, checked before the compile (viser would retry 1000 ports)."""
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM)
+        family, _, _, _, addr = infos[0]
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.bind(addr)
+    except OSError as e:
+        raise CLIError(f"--host {host}: cannot listen there ({e.strerror or e})") from None

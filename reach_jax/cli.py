@@ -21,6 +21,7 @@ import numpy as np
 
 from reach_jax._cli_common import CLIError, finite_or_none, note, plural, print_json
 from reach_jax.errors import ReachJaxError
+from reach_jax.viewer.query import ROBOTS
 
 HANDS = ("right", "left")
 # every option that names a file to write
@@ -88,7 +89,7 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--train", type=int, help="tune: training scenarios (default 6)")
     g.add_argument("--energy-targets", type=int, help="energy: targets (default 1000)")
     g = b.add_argument_group("view")
-    g.add_argument("--robot", choices=("drc-hubo", "g1", "apollo"), help="view: the robot dragged (default drc-hubo)")
+    g.add_argument("--robot", choices=ROBOTS, help="view: the robot dragged (default drc-hubo)")
     b.add_argument("--rollout-batch", type=int, nargs="+", help=argparse.SUPPRESS)  # old name of --batch for rollout
 
     from reach_jax import _cli_balance, _cli_view

@@ -120,6 +120,8 @@ def check(what: str, res: dict) -> list[str]:
             bad.append(f"{what}: floor: {fl['error']}")
         elif fl is not None and not (_finite(fl["measured_over_floor"]) and fl["measured_over_floor"] >= 1.0):
             bad.append(f"{what}: measured/floor = {fl['measured_over_floor']!r} (must be ≥ 1)")
+    if what == "view" and not res.get("valid", 0) >= 0.9:  # a failed drag draws fast: its latency means nothing
+        bad.append(f"view: only {res.get('valid', 0):.0%} of the drags got a valid posture")
     if what == "rollout":
         a = res["agreement"]
         if not (_finite(a["max_abs_dzmp_m"]) and a["max_abs_dzmp_m"] < 1e-3):

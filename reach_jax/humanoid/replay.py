@@ -1,4 +1,4 @@
-"""A removal run on file, to play back (``reach-jax remove-obstacle --replay run.npz``, ``reach-jax view --replay``).
+"""A removal run on file, to play back (``reach-jax remove-obstacle --replay run.npz``, ``reach-jax view --play``).
 
 One lane of a :class:`~reach_jax.humanoid.removal.RemovalResult`: its times, the robot's ``qpos`` (the robot's
 own coordinates, without the box's free joint), the box, the grasp gate, the sensed ZMP (eq. 3.3) and its margin,
@@ -74,23 +74,35 @@ def load_replay(path) -> Replay:
     path = pathlib.Path(path)
     if not path.is_file():
         raise InvalidParameterError(f"replay {path}: no such file")
-    try:
-        z = np.load(path, allow_pickle=False)
-        version = int(z["version"])
-    except (OSError, ValueError, KeyError) as e:
-        raise InvalidParameterError(f"replay {path}: not a removal replay ({e})") from None
-    if version != VERSION:
-        raise InvalidParameterError(f"replay {path}: layout version {version}, this reach_jax reads {VERSION}")
     names = [f.name for f in dataclasses.fields(Replay)]
-    missing = [n for n in names if n not in z.files]
-    if missing:
-        raise InvalidParameterError(f"replay {path}: missing {missing}")
-    out = {n: z[n] for n in names}
-    for n in ("robot", "hand"):
-        out[n] = str(out[n])
-    out["mass"], out["success"] = float(out["mass"]), bool(out["success"])
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files") or "version" not in z.files:
+                raise ValueError("no layout version")
+            version = int(np.asarray(z["version"]).item())
+            if version != VERSION:
+                raise InvalidParameterError(f"replay {path}: layout version {version}, this reach_jax reads {VERSION}")
+            missing = [n for n in names if n not in z.files]
+            if missing:
+                raise InvalidParameterError(f"replay {path}: missing {missing}")
+            out = {n: np.asarray(z[n]) for n in names}
+        for n in ("robot", "hand"):
+            out[n] = str(out[n].item())
+        out["mass"], out["success"] = float(out["mass"].item()), bool(out["success"].item())
+        for n in ("t", "qpos", "box", "box_half", "grip", "zmp", "margin", "support"):
+            out[n] = np.asarray(out[n], np.float64)
+    except InvalidParameterError:
+        raise
+    except Exception as e:  # any other file numpy can or cannot read: a one-line error, not a traceback
+        raise InvalidParameterError(f"replay {path}: not a removal replay ({type(e).__name__}: {e})") from None
     r = Replay(**out)
-    T = r.t.shape[0]
-    if r.qpos.shape[0] != T or r.box.shape != (T, 3) or r.zmp.shape != (T, 2) or r.margin.shape != (T,):
-        raise InvalidParameterError(f"replay {path}: arrays of different lengths")
+    T = r.t.shape[0] if r.t.ndim == 1 else 0
+    shapes_ok = (T >= 1 and r.qpos.ndim == 2 and r.qpos.shape[0] == T and r.box.shape == (T, 3)
+                 and r.zmp.shape == (T, 2) and r.margin.shape == (T,) and r.grip.shape == (T,)
+                 and r.box_half.shape == (3,) and r.support.ndim == 2 and r.support.shape[1] == 2
+                 and r.support.shape[0] >= 3)  # fmt: skip
+    if not shapes_ok:
+        raise InvalidParameterError(f"replay {path}: arrays of different lengths or wrong shapes")
+    if r.hand not in ("right", "left"):
+        raise InvalidParameterError(f"replay {path}: hand {r.hand!r} is not 'right' or 'left'")
     return r

@@ -56,9 +56,12 @@ class Viewer:
         self.run = None  # the balance tab's rollout
         self._workspace = None
         self._dirty = threading.Event()
-        self._idle = threading.Event()
         self._stop = threading.Event()
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # one query at a time (the worker, the workspace)
+        self._scene_lock = threading.RLock()  # the mesh nodes: the posture and the replay both pose them
+        self._done = threading.Condition()  # changes asked for and answered (wait_idle)
+        self._asked = self._answered = 0
+        self._threads_lock = threading.Lock()
         self._build_scene()
         self._build_gui()
         self._threads = []  # helpers that may be inside a compile: close() waits for them
@@ -68,7 +71,8 @@ class Viewer:
     def _start(self, target, name: str, *args) -> threading.Thread:
         t = threading.Thread(target=target, args=args, name=name, daemon=True)
         t.start()
-        self._threads = [x for x in self._threads if x.is_alive()] + [t]
+        with self._threads_lock:
+            self._threads = [x for x in self._threads if x.is_alive()] + [t]
         return t
 
     def warm_in_background(self, hands) -> None:
@@ -86,12 +90,15 @@ class Viewer:
 
     def changed(self) -> None:
         """Note that an input moved; the worker answers the latest state."""
-        self._idle.clear()
+        with self._done:
+            self._asked += 1
         self._dirty.set()
 
     def wait_idle(self, timeout: float = 30.0) -> bool:
         """Block until every change so far is answered (True) or ``timeout`` s pass (False)."""
-        return self._idle.wait(timeout)
+        with self._done:
+            goal = self._asked
+            return self._done.wait_for(lambda: self._answered >= goal, timeout)
 
     def state(self) -> dict:
         """What is on screen now: the answer's status and posture, and the drawn nodes (for tests)."""
@@ -120,9 +127,11 @@ class Viewer:
         with contextlib.redirect_stdout(io.StringIO()):
             self.server.stop()
         end = time.perf_counter() + timeout
-        for t in self._threads:
+        with self._threads_lock:
+            threads = list(self._threads)
+        for t in threads:
             t.join(timeout=max(0.0, end - time.perf_counter()))
-        return not any(t.is_alive() for t in self._threads)
+        return not any(t.is_alive() for t in threads)
 
     # -- the scene -------------------------------------------------------------------------------------
 
@@ -220,7 +229,7 @@ class Viewer:
         self.gui_ws_by.on_update(lambda _e: self._show_workspace())
         self.gui_simple.on_update(lambda _e: self._show_simplified())
         self.gui_sim.on_click(lambda _e: self._start(self._simulate, "reach-jax-balance"))
-        self.gui_time.on_update(lambda _e: self._draw_frame())
+        self.gui_time.on_update(lambda _e: self.draw_frame())
         self.gui_source.on_update(lambda _e: self._source_changed())
         self.gui_play.on_update(lambda _e: self._start(self._play, "reach-jax-play") if self.gui_play.value else None)
         self._show_simplified()
@@ -258,23 +267,30 @@ class Viewer:
             if self._stop.is_set():
                 return
             self._dirty.clear()
+            with self._done:
+                upto = self._asked
+            targets = {h: np.array(self.gizmos[h].position, np.float64) for h in ("right", "left")}  # a copy
+            t0 = time.perf_counter()
             with self._lock:
                 try:
-                    a = self.query.solve({h: self.gizmos[h].position for h in ("right", "left")},
-                                         hand=self.gui_hand.value, mm_des=float(self.gui_mm.value),
+                    a = self.query.solve(targets, hand=self.gui_hand.value, mm_des=float(self.gui_mm.value),
                                          weights=[float(w.value) for w in self.gui_w])  # fmt: skip
-                    self._draw(a)
-                except Exception as e:  # a bad input shows in the status panel; the server goes on
-                    self.answer = None
-                    self.gui_status.value = f"error: {e}"
-            if not self._dirty.is_set():
-                self._idle.set()
+                except Exception as e:  # shown in the status panel, with the standing robot; the server goes on
+                    a = self.query.standing(targets, "ERROR", f"error: {e}", t0)
+                self._draw(a)
+            with self._done:
+                self._answered = max(self._answered, upto)
+                self._done.notify_all()
 
-    def _draw(self, a) -> None:
-        if a.qpos is not None:
-            pos, quat = self.query.body.pose(a.qpos)
+    def _pose_meshes(self, qpos) -> None:
+        with self._scene_lock:
+            pos, quat = self.query.body.pose(qpos)
             for i, node in enumerate(self.meshes):
                 node.position, node.wxyz = pos[i], quat[i]
+
+    def _draw(self, a) -> None:
+        if a.qpos is not None and (self.replay is None or self._playing() is not self.replay):
+            self._pose_meshes(a.qpos)  # unless a removal replay holds the robot
         self.bones.points = scene.skeleton_segments(a.points).astype(np.float32)
         self.bones.colors = np.asarray(_BONE_RGB if a.ok else scene.STANDING_RGB, np.uint8)
         self.joints.points = scene.joint_points(a.points).astype(np.float32)
@@ -295,14 +311,28 @@ class Viewer:
     def _show_workspace(self) -> None:
         if not self.gui_ws.value:
             self.cloud.visible = False
-            return
-        if self._workspace is None:
-            self.gui_ws_text.value = f"solving {self.workspace_n} targets (the first time compiles) …"
-            with self._lock:
+        elif self._workspace is None:  # solved once, in a helper that close() waits for
+            self._start(self._solve_workspace, "reach-jax-workspace")
+        else:
+            self._draw_workspace()
+
+    def _solve_workspace(self) -> None:
+        with self._lock:
+            if self._workspace is None:
+                self.gui_ws_text.value = f"solving {self.workspace_n} targets (the first time compiles) …"
                 hand = "left" if self.gui_hand.value == "left" else "right"
-                self._workspace = self.query.workspace(self.workspace_n, hand=hand, mm_des=float(self.gui_mm.value))
-            ok = int(np.sum(np.isfinite(self._workspace[2])))
-            self.gui_ws_text.value = f"{ok} of {self.workspace_n} targets reached"
+                mm = float(self.gui_mm.value)
+                try:
+                    self._workspace = self.query.workspace(self.workspace_n, hand=hand, mm_des=mm)
+                except Exception as e:
+                    self.gui_ws_text.value = f"error: {e}"
+                    return
+                ok = int(np.sum(np.isfinite(self._workspace[2])))
+                self.gui_ws_text.value = f"{ok} of {self.workspace_n} targets reached ({hand} hand, mm_des {mm:g})"
+        if self.gui_ws.value:
+            self._draw_workspace()
+
+    def _draw_workspace(self) -> None:
         pts, status, mm = self._workspace
         self.cloud.points = pts.astype(np.float32)
         self.cloud.colors = scene.workspace_colors(status, mm, self.gui_ws_by.value)
@@ -325,8 +355,7 @@ class Viewer:
         self._source_changed()
         held = "held: the ZMP stayed on the soles" if r.held else "the ZMP left the soles"
         self.gui_bal.value = f"{r.scenario}, {r.controller}: {held} (min margin {1e3 * r.margin.min():.1f} mm)"
-        self.gui_time.value = 0.0
-        self._draw_frame()
+        self.gui_time.value = 0.0  # draws the first frame (the slider's callback)
 
     def _playing(self):
         """The rollout the time slider drives: the removal file or the pendulum run (None before a run)."""
@@ -334,46 +363,41 @@ class Viewer:
 
     def _source_changed(self) -> None:
         r = self._playing()
-        pendulum = r is None or r is self.run
+        pendulum = r is not self.replay or r is None
         self.gui_scenario.visible = self.gui_ctrl.visible = self.gui_sim.visible = pendulum
-        self.pole.visible = pendulum and r is not None
         if self.box is not None:
             self.box.visible = not pendulum
+        self.pole.visible = pendulum and r is not None
+        for node in (self.zmp, self.trail, self.sole):
+            node.visible = r is not None
+        self.gui_time.disabled = self.gui_play.disabled = r is None
+        if pendulum and self.meshes and self.answer is not None and self.answer.qpos is not None:
+            self._pose_meshes(self.answer.qpos)  # the robot back at the posture query's answer
         if r is None:
+            self.gui_play.value = False
             return
         sole = scene.box_outline(*r.support) if pendulum else scene.polygon_outline(r.support)
         self.sole.points = sole.astype(np.float32)
-        for node in (self.zmp, self.trail, self.sole):
-            node.visible = True
         self.gui_time.max = float(r.t[-1])
-        self.gui_time.disabled = self.gui_play.disabled = False
         if not pendulum:
             ok = "removed" if r.success else "NOT removed"
             self.gui_bal.value = f"{r.robot}: {r.mass:g} kg box, {ok}; least ZMP margin {1e3 * r.margin.min():.0f} mm"
-        self._draw_frame()
+        self.draw_frame()
 
-    def _draw_frame(self) -> None:
+    def draw_frame(self) -> None:
+        """Draw the Balance tab's rollout at the time slider's value (what moving the slider does)."""
         r = self._playing()
         if r is None:
-            return
-        if r is self.replay:
-            self._draw_replay(float(self.gui_time.value))
             return
         f = frame(r, float(self.gui_time.value))
         self.zmp.points = f["zmp"][None].astype(np.float32)
         self.trail.points = f["trail"].astype(np.float32)
-        top = np.array([f["u"][0], f["u"][1], r.com_height])
-        self.pole.points = np.array([[[0.0, 0.0, 0.0], top]], np.float32)
-
-    def _draw_replay(self, t: float) -> None:
-        r = self.replay
-        f = frame(r, t)
-        pos, quat = self.query.body.pose(r.qpos[f["k"]])
-        for i, node in enumerate(self.meshes):
-            node.position, node.wxyz = pos[i], quat[i]
-        self.box.position = tuple(r.box[f["k"]])
-        self.zmp.points = f["zmp"][None].astype(np.float32)
-        self.trail.points = f["trail"].astype(np.float32)
+        if r is self.replay:
+            self._pose_meshes(r.qpos[f["k"]])
+            self.box.position = tuple(r.box[f["k"]])
+        else:
+            top = np.array([f["u"][0], f["u"][1], r.com_height])
+            self.pole.points = np.array([[[0.0, 0.0, 0.0], top]], np.float32)
 
     def _play(self) -> None:
         t0 = time.perf_counter() - float(self.gui_time.value)

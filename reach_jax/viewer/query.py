@@ -150,9 +150,12 @@ class PostureQuery:
         if w.shape != (3,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
             raise InvalidParameterError(f"weights={weights!r} must be three finite W_S > 0")
         hands = ("right", "left") if hand == "both" else (hand,)
-        tgt = {h: np.asarray(targets[h], np.float64).reshape(3) for h in hands}
+        tgt = {h: np.array(targets[h], np.float64).reshape(3) for h in hands}  # copies: the answer keeps them
         t0 = time.perf_counter()
-        low = [h for h in hands if not np.isfinite(tgt[h]).all() or tgt[h][2] <= 0.0]
+        bad = [h for h in hands if not np.isfinite(tgt[h]).all()]
+        if bad:
+            return self.standing(tgt, "NONFINITE_INPUT", f"the {' and '.join(bad)} target is not finite", t0)
+        low = [h for h in hands if tgt[h][2] <= 0.0]
         if low:
             return self.standing(tgt, "BELOW_FLOOR", f"the {' and '.join(low)} target is under the floor (z ≤ 0)", t0)
         cast = lambda x: np.asarray(x, self.dtype)  # noqa: E731

@@ -128,7 +128,6 @@ def test_removal_sequence_removes_a_3kg_box(sim, tmp_path):
     assert rp.qpos.shape == (sim.n_steps, sim.rig.m.nq) and rp.t.shape == (sim.n_steps,)
     np.testing.assert_allclose(rp.box[-1], res.box_final[0], atol=1e-9)
     assert np.any(np.isclose(rp.margin, res.peak_zmp_margin[0], rtol=0, atol=1e-12))  # its least standing margin
-    np.testing.assert_array_equal(rp.qpos, np.asarray(tr.qpos[0])[:, : sim.rig.m.nq])
 
 
 def test_remove_obstacles_bad_inputs(sim):

@@ -45,3 +45,19 @@ def test_other_files_are_refused(tmp_path):
     np.savez(tmp_path / "short.npz", **{**z, "zmp": z["zmp"][:-1]})
     with pytest.raises(InvalidParameterError, match="lengths"):
         R.load_replay(tmp_path / "short.npz")
+    np.save(tmp_path / "array.npy", np.zeros(3))  # one array, not an archive
+    with pytest.raises(InvalidParameterError, match="not a removal replay"):
+        R.load_replay(tmp_path / "array.npy")
+    np.savez(tmp_path / "v3.npz", **{**z, "version": np.array([1, 2])})
+    with pytest.raises(InvalidParameterError, match="not a removal replay"):
+        R.load_replay(tmp_path / "v3.npz")
+    np.savez(tmp_path / "flat.npz", **{**z, "qpos": z["qpos"][:, 0]})
+    with pytest.raises(InvalidParameterError, match="shapes"):
+        R.load_replay(tmp_path / "flat.npz")
+    empty = {k: (v[:0] if k in ("t", "qpos", "box", "grip", "zmp", "margin") else v) for k, v in z.items()}
+    np.savez(tmp_path / "empty.npz", **empty)
+    with pytest.raises(InvalidParameterError, match="shapes"):
+        R.load_replay(tmp_path / "empty.npz")
+    np.savez(tmp_path / "objects.npz", **{**z, "robot": np.array([{"a": 1}], dtype=object)})
+    with pytest.raises(InvalidParameterError, match="not a removal replay"):
+        R.load_replay(tmp_path / "objects.npz")

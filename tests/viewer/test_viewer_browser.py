@@ -154,8 +154,14 @@ def test_reach_jax_view_serves_survives_a_closed_tab_and_stops_on_ctrl_c(browser
 
 
 def test_view_reports_bad_arguments_before_starting():
-    bad = [["view", "--port", "70000"], ["view", "--workspace", "0"], ["view", "--robot", "nao"],
-           ["view", "--play", "no-such-run.npz"], ["remove-obstacle", "--at", "0.3", "-0.1", "--replay", "no/dir/r.npz"]]
+    bad = [
+        ["view", "--port", "70000"],
+        ["view", "--workspace", "0"],
+        ["view", "--robot", "nao"],
+        ["view", "--play", "no-such-run.npz"],
+        ["view", "--host", "192.0.2.1"],
+        ["remove-obstacle", "--at", "0.3", "-0.1", "--replay", "no/dir/r.npz"],
+    ]
     for args in bad:
         r = subprocess.run([sys.executable, "-m", "reach_jax.cli", *args], capture_output=True, text=True, timeout=120)
         assert r.returncode == 2, (args, r.stderr)

@@ -43,8 +43,11 @@ def test_ellipsoid_axes_match_a_finite_difference_jacobian_of_the_drawn_palm(que
     np.testing.assert_allclose(axes @ axes.T, ELLIPSOID_SCALE**2 * J @ J.T, atol=2e-3 * ELLIPSOID_SCALE**2)
 
 
-@pytest.mark.parametrize("target, status", [((0.3, -0.3, -0.2), "BELOW_FLOOR"), ((0.3, -0.3, 0.0), "BELOW_FLOOR"),
-                                            ((2.5, -0.3, 0.8), None), ((np.nan, 0.0, 0.8), "BELOW_FLOOR")])  # fmt: skip
+BAD_TARGETS = [((0.3, -0.3, -0.2), "BELOW_FLOOR"), ((0.3, -0.3, 0.0), "BELOW_FLOOR"), ((2.5, -0.3, 0.8), None),
+               ((np.nan, 0.0, 0.8), "NONFINITE_INPUT")]  # fmt: skip
+
+
+@pytest.mark.parametrize("target, status", BAD_TARGETS)
 def test_a_target_without_posture_shows_its_status_and_never_the_previous_posture(query, target, status):
     good = query.solve({"right": REACH})
     bad = query.solve({"right": np.array(target)})
@@ -155,7 +158,8 @@ def test_viewer_answers_changes_and_shows_failures(query):
         v.gui_mm.value = 0.2  # beyond what the arm can give: a status, no error
         v.set_target("right", tuple(REACH))
         assert v.wait_idle(60)
-        assert not v.state()["ok"]
+        s3 = v.state()
+        assert s3["ok"] is False and s3["status"] in Status.__members__ and not s3["status_text"].startswith("error")
     finally:
         assert v.close()
 
@@ -211,9 +215,8 @@ def test_the_balance_tab_plays_back_a_rollout(query):
         assert r is not None and r.scenario == "push" and r.t.size > 100
         assert np.isfinite(r.zmp).all() and r.held and "held" in v.gui_bal.value
         assert v.gui_time.max == pytest.approx(r.t[-1]) and not v.gui_time.disabled
-        for t in (0.0, 0.45, r.t[-1]):
-            v.gui_time.value = float(t)
-            v._draw_frame()
+        for t in (0.45, r.t[-1], 0.2):
+            v.gui_time.value = float(t)  # the slider's callback draws the frame
             f = playback.frame(r, float(t))
             np.testing.assert_allclose(np.asarray(v.zmp.points)[0], f["zmp"], atol=1e-6)
         # the ZMP moves under the push: the drawn point is not a constant
@@ -241,15 +244,18 @@ def test_a_removal_replay_poses_the_meshes_and_the_box_over_time():
                support=q.body.support())  # fmt: skip
     v = Viewer(q, port=0, replay=r)
     try:
+        assert v.wait_idle(300)  # the posture query's first answer: it must not move the replayed robot
         assert v.gui_source.value == "removal (file)" and "removed" in v.gui_bal.value
-        v.gui_time.value = 2.0
-        v._draw_frame()
+        v.gui_time.value = 2.0  # the slider's callback draws the frame
         k = 20
         pos, quat = q.body.pose(qpos[k])
         np.testing.assert_allclose(np.array([m.position for m in v.meshes]), pos, atol=1e-9)
         pos0, _ = q.body.pose(qpos[0])
         np.testing.assert_allclose(pos[:, 2] - pos0[:, 2], qpos[k, 2] - qpos[0, 2], atol=1e-9)  # a rigid drop
         np.testing.assert_allclose(v.box.position, r.box[k])
+        v.gui_source.value = "pendulum"  # no pendulum run yet: nothing of the replay stays drawn
+        assert not v.box.visible and not v.zmp.visible and v.gui_time.disabled
+        np.testing.assert_allclose(np.array([m.position for m in v.meshes]), q.body.pose(v.answer.qpos)[0], atol=1e-9)
     finally:
         assert v.close()
     wrong = Replay(**{**r.__dict__, "robot": "Someone Else"})
