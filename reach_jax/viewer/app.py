@@ -37,6 +37,11 @@ class Viewer:
         workspace_n: targets in the workspace batch (solved the first time it is shown).
         replay: a :class:`~reach_jax.humanoid.replay.Replay` of this robot's removal, played back in the
             Balance tab (the robot's meshes, the box, the ZMP on the support polygon).
+
+    Attributes:
+        answer: the :class:`~reach_jax.viewer.query.Answer` drawn last. run: the pendulum run of the
+            Balance tab (None before one). workspace: ``((hand, mm_des), targets, status, mm)`` of the
+            workspace batch last solved (None before it is first shown).
     """
 
     def __init__(self, query: PostureQuery | None = None, host: str = "127.0.0.1", port: int = 8080,
@@ -54,7 +59,7 @@ class Viewer:
         self.answer = None
         self.revision = 0  # answers drawn so far
         self.run = None  # the balance tab's rollout
-        self._workspace = None
+        self.workspace = None
         self._dirty = threading.Event()
         self._stop = threading.Event()
         self._lock = threading.Lock()  # one query at a time (the worker, the workspace)
@@ -228,7 +233,7 @@ class Viewer:
         self.gui_ws.on_update(lambda _e: self._show_workspace())
         self.gui_ws_by.on_update(lambda _e: self._show_workspace())
         self.gui_simple.on_update(lambda _e: self._show_simplified())
-        self.gui_sim.on_click(lambda _e: self._start(self._simulate, "reach-jax-balance"))
+        self.gui_sim.on_click(lambda _e: self._start(self.simulate, "reach-jax-balance"))
         self.gui_time.on_update(lambda _e: self.draw_frame())
         self.gui_source.on_update(lambda _e: self._source_changed())
         self.gui_play.on_update(lambda _e: self._start(self._play, "reach-jax-play") if self.gui_play.value else None)
@@ -308,39 +313,43 @@ class Viewer:
 
     # -- the workspace ---------------------------------------------------------------------------------
 
+    def _workspace_key(self) -> tuple:
+        return ("left" if self.gui_hand.value == "left" else "right", float(self.gui_mm.value))
+
     def _show_workspace(self) -> None:
         if not self.gui_ws.value:
             self.cloud.visible = False
-        elif self._workspace is None:  # solved once, in a helper that close() waits for
-            self._start(self._solve_workspace, "reach-jax-workspace")
+        elif self.workspace is None or self.workspace[0] != self._workspace_key():
+            self._start(self._solve_workspace, "reach-jax-workspace")  # in a helper that close() waits for
         else:
             self._draw_workspace()
 
     def _solve_workspace(self) -> None:
         with self._lock:
-            if self._workspace is None:
+            key = self._workspace_key()  # solved again when shown after the hand or mm_des changed
+            if self.workspace is None or self.workspace[0] != key:
                 self.gui_ws_text.value = f"solving {self.workspace_n} targets (the first time compiles) …"
-                hand = "left" if self.gui_hand.value == "left" else "right"
-                mm = float(self.gui_mm.value)
+                hand, mm = key
                 try:
-                    self._workspace = self.query.workspace(self.workspace_n, hand=hand, mm_des=mm)
+                    self.workspace = (key, *self.query.workspace(self.workspace_n, hand=hand, mm_des=mm))
                 except Exception as e:
                     self.gui_ws_text.value = f"error: {e}"
                     return
-                ok = int(np.sum(np.isfinite(self._workspace[2])))
+                ok = int(np.sum(np.isfinite(self.workspace[3])))
                 self.gui_ws_text.value = f"{ok} of {self.workspace_n} targets reached ({hand} hand, mm_des {mm:g})"
         if self.gui_ws.value:
             self._draw_workspace()
 
     def _draw_workspace(self) -> None:
-        pts, status, mm = self._workspace
+        _, pts, status, mm = self.workspace
         self.cloud.points = pts.astype(np.float32)
         self.cloud.colors = scene.workspace_colors(status, mm, self.gui_ws_by.value)
         self.cloud.visible = True
 
     # -- the balance tab -------------------------------------------------------------------------------
 
-    def _simulate(self) -> None:
+    def simulate(self) -> None:
+        """Run the Balance tab's pendulum scenario with its controller (what the "simulate" button runs)."""
         self.gui_sim.disabled = True
         self.gui_bal.value = f"simulating {self.gui_scenario.value} with {self.gui_ctrl.value} …"
         try:

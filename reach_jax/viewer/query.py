@@ -126,7 +126,7 @@ class PostureQuery:
         t0 = time.perf_counter()
         for hand in hands:
             self.solve({h: self.default_target(h) for h in ("right", "left")}, hand=hand, mm_des=self.mm_default)
-        self._skeleton(np.zeros(3), {})  # the drawing's program (a standing answer draws it too)
+        self.skeleton(np.zeros(3), {})  # the drawing's program (a standing answer draws it too)
         return time.perf_counter() - t0
 
     def solve(self, targets: dict, hand: str = "right", mm_des: float | None = None, weights=(1.0, 1.0, 1.0)) -> Answer:
@@ -226,7 +226,9 @@ class PostureQuery:
         f = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
         return f(theta), f(q.get("right", z)), f(q.get("left", z))
 
-    def _skeleton(self, theta, q: dict) -> dict:
+    def skeleton(self, theta, q: dict) -> dict:
+        """The stick figure (:func:`reach_jax.plotting.skeleton`) of pelvis tasks ``theta`` and arms ``q`` (hand name
+        -> (7,); a missing hand hangs), as NumPy (m, world frame)."""
         g = _geometry(*self._f32(theta, q), self.robot)
         return {k: np.asarray(v, np.float64) for k, v in g["points"].items()}
 
@@ -234,7 +236,7 @@ class PostureQuery:
         """The answer without a posture: standing, arms hanging, ``ok=False``; ``t0``: the query's start."""
         nan = {h: float("nan") for h in tgt}
         z = np.zeros(3)
-        points = self._skeleton(z, {})
+        points = self.skeleton(z, {})
         qpos = None if self.body is None else self.body.home()
         return Answer(status, False, meaning, z, {h: np.zeros(7) for h in tgt}, nan, dict(nan), points, {}, tgt,
                       1e3 * (time.perf_counter() - t0), qpos)  # fmt: skip

@@ -1,6 +1,8 @@
 """The viewer without a browser: what a drag computes (reach_jax.viewer.query, .scene, .playback) and what
 the viser scene then holds (reach_jax.viewer.app, server-side)."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -18,7 +20,7 @@ def query():
 
 
 def _palm(query, theta, q, hand="right"):
-    return query._skeleton(theta, {hand: q})[f"{hand}_arm"][-1]
+    return query.skeleton(theta, {hand: q})[f"{hand}_arm"][-1]
 
 
 def test_a_reachable_target_is_drawn_with_the_palm_on_it(query):
@@ -160,6 +162,25 @@ def test_viewer_answers_changes_and_shows_failures(query):
         assert v.wait_idle(60)
         s3 = v.state()
         assert s3["ok"] is False and s3["status"] in Status.__members__ and not s3["status_text"].startswith("error")
+        # the workspace toggle: solved in a helper, drawn coloured by status, again when mm_des changed
+        v.workspace_n = 64
+        v.gui_mm.value = 0.04
+        v.gui_ws.value = True
+        end = time.time() + 120
+        while "reached" not in v.gui_ws_text.value and time.time() < end:
+            time.sleep(0.1)
+        assert "reached" in v.gui_ws_text.value and v.cloud.visible
+        key, pts, status, mm = v.workspace
+        assert np.asarray(v.cloud.points).shape == (64, 3) and key == ("right", 0.04)
+        np.testing.assert_array_equal(np.asarray(v.cloud.colors), scene.workspace_colors(status, mm, "status"))
+        v.gui_ws.value = False
+        assert not v.cloud.visible
+        v.gui_mm.value = 0.03
+        v.gui_ws.value = True
+        end = time.time() + 120
+        while v.workspace[0] != ("right", 0.03) and time.time() < end:
+            time.sleep(0.1)
+        assert v.workspace[0] == ("right", 0.03)
     finally:
         assert v.close()
 
@@ -210,7 +231,7 @@ def test_the_balance_tab_plays_back_a_rollout(query):
     v = Viewer(query, port=0)
     try:
         v.gui_scenario.value, v.gui_ctrl.value = "push", "paper"
-        v._simulate()  # what the "simulate" button runs (in a helper thread)
+        v.simulate()  # what the "simulate" button runs (in a helper thread)
         r = v.run
         assert r is not None and r.scenario == "push" and r.t.size > 100
         assert np.isfinite(r.zmp).all() and r.held and "held" in v.gui_bal.value
