@@ -329,6 +329,7 @@ OUTPUTS = [
     ("remove-obstacle", "--video", ["remove-obstacle", "--at", "0.3", "-0.1"], "remove_cmd"),
     ("remove-obstacle", "--frame", ["remove-obstacle", "--at", "0.3", "-0.1"], "remove_cmd"),
     ("remove-obstacle", "--plot", ["remove-obstacle", "--at", "0.3", "-0.1"], "remove_cmd"),
+    ("remove-obstacle", "--replay", ["remove-obstacle", "--at", "0.3", "-0.1"], "remove_cmd"),
 ]
 
 
@@ -350,7 +351,7 @@ def test_output_into_missing_folder_fails_before_work(capsys, tmp_path, monkeypa
     assert f"{flag} {path}: folder" in err and "does not exist" in err
 
 
-INPUT_OPTIONS = {"targets", "gains", "table"}  # files the commands read
+INPUT_OPTIONS = {"targets", "gains", "table", "play"}  # files the commands read
 
 
 def test_every_file_option_is_checked_before_work():
