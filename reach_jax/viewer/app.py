@@ -67,9 +67,9 @@ class Viewer:
         self._done = threading.Condition()  # changes asked for and answered (wait_idle)
         self._asked = self._answered = 0
         self._threads_lock = threading.Lock()
+        self._threads = []  # helpers that may be inside a compile: close() waits for them
         self._build_scene()
         self._build_gui()
-        self._threads = []  # helpers that may be inside a compile: close() waits for them
         self._worker = self._start(self._loop, "reach-jax-view")
         self.changed()
 
