@@ -97,22 +97,30 @@ class PostureQuery:
         robot = robot_by_name(robot if robot is not None else "drc-hubo") if not hasattr(robot, "arm") else robot
         self.robot = robot.validate()
         self.dtype = np.dtype(dtype)
-        self.tables = {h: reach_table(self.robot, h) for h in ("right", "left")}
+        self._tables = {"right": reach_table(self.robot, "right")}  # the left one when a query needs it
         self.body = None
         if self.robot.source is not None:
             from reach_jax.viewer.body import MeshBody
 
             self.body = MeshBody(self.robot)
         self.hand_modes = HAND_MODES if self.body is None else ("right", "left")
-        best = float(np.max(np.asarray(self.tables["right"].mm)))
+        best = float(np.max(np.asarray(self.table("right").mm)))
         self.mm_max = best
         """The table's largest manipulability (the most a query may ask)."""
         self.mm_default = 0.04 if self.robot.source is None else round(0.7 * best, 4)
         """mm_des at start: the paper's 0.04 for DRC-Hubo, 70 % of the table's best for a Menagerie robot."""
 
+    def table(self, hand: str):
+        """The reach table of ``hand`` (eq. 2.3), built or loaded from the cache the first time it is asked for."""
+        if hand not in self._tables:
+            from reach_jax.table import reach_table
+
+            self._tables[hand] = reach_table(self.robot, hand)
+        return self._tables[hand]
+
     def reach(self) -> float:
         """The longest shoulder-to-palm distance of the table (m)."""
-        return float(np.max(np.asarray(self.tables["right"].distances)))
+        return float(np.max(np.asarray(self.table("right").distances)))
 
     def default_target(self, hand: str = "right") -> np.ndarray:
         """A target in front of and below the shoulder at 80 % of the arm's reach, reachable standing (m)."""
@@ -161,11 +169,11 @@ class PostureQuery:
         cast = lambda x: np.asarray(x, self.dtype)  # noqa: E731
         if hand == "both":
             sol = select_postures_two_hands(cast(tgt["right"][None]), cast(tgt["left"][None]), mm_des,
-                                               robot=self.robot, tables=(self.tables["right"], self.tables["left"]),
+                                               robot=self.robot, tables=(self.table("right"), self.table("left")),
                                                weights=cast(w))  # fmt: skip
         else:
             sol = select_postures(cast(tgt[hand][None]), mm_des, robot=self.robot, hand=hand,
-                                  table=self.tables[hand], weights=cast(w))  # fmt: skip
+                                  table=self.table(hand), weights=cast(w))  # fmt: skip
         jax.block_until_ready(sol.status)
         status = Status(int(np.asarray(sol.status)[0]))
         if not Status.is_ok(status.value):
@@ -213,7 +221,7 @@ class PostureQuery:
         rng = np.random.default_rng(seed)
         pts = c + r * rng.uniform([-1.0, -1.2, -1.3], [1.0, 1.2, 1.0], (int(n), 3))
         pts[:, 2] = np.maximum(pts[:, 2], 0.02)
-        sol = select_postures(pts.astype(self.dtype), mm_des, robot=self.robot, hand=hand, table=self.tables[hand])
+        sol = select_postures(pts.astype(self.dtype), mm_des, robot=self.robot, hand=hand, table=self.table(hand))
         jax.block_until_ready(sol.status)
         status = np.asarray(sol.status)
         mm = np.where(Status.is_ok(status), np.asarray(sol.mm, np.float64), np.nan)
