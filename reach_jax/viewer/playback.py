@@ -15,6 +15,7 @@ from reach_jax.errors import UnknownNameError
 
 SCENARIOS = ("push", "collision", "lift", "release", "lift-release")
 CONTROLLERS = ("paper", "open-loop", "lqr", "damping", "pi")
+"""The names of :data:`reach_jax.balance.presets.CONTROLLERS`, the paper's first (the tab's default)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,14 +44,14 @@ def balance_run(scenario: str = "lift-release", controller: str = "paper", durat
         raise UnknownNameError(f"scenario: {scenario!r} is not one of {SCENARIOS}")
     if controller not in CONTROLLERS:
         raise UnknownNameError(f"controller: {controller!r} is not one of {CONTROLLERS}")
-    from reach_jax.balance import model, rollout, tune
+    from reach_jax.balance import model, presets, rollout, tune
     from reach_jax.balance import scenario as sc
 
     sim = model.make_sim()
-    if controller == "paper":
-        ctrl = tune.design_controller(sim, tune.paper_design(sim))
+    if controller == "lqr":  # tune owns the LQR weights; the others share the paper's pole design
+        ctrl = tune.lqr_controller(sim)
     else:
-        ctrl = tune.baseline_controllers(sim, names=(controller,))[controller]
+        ctrl = presets.named_controller(controller, rollout.controller_plant(sim), tune.paper_design(sim))
     tr = rollout.rollout(sim, ctrl, sc.preset(scenario, mass=mass), duration)
     g = lambda x: np.asarray(x, np.float64)  # noqa: E731
     margin = g(tr.margin)

@@ -242,6 +242,13 @@ def test_the_balance_tab_plays_back_a_rollout(query):
             np.testing.assert_allclose(np.asarray(v.zmp.points)[0], f["zmp"], atol=1e-6)
         # the ZMP moves under the push: the drawn point is not a constant
         assert np.ptp(r.zmp[:, 0]) > 1e-3
+        # every controller the tab offers runs (the same compiled rollout: a fraction of a second each)
+        from reach_jax.balance import presets
+
+        assert set(playback.CONTROLLERS) == set(presets.CONTROLLERS)
+        for name in playback.CONTROLLERS:
+            other = playback.balance_run("push", name)
+            assert other.controller == name and np.isfinite(other.zmp).all()
         lo_x, hi_x, lo_y, hi_y = r.support
         assert np.all((r.zmp[:, 0] > lo_x) & (r.zmp[:, 0] < hi_x) & (r.zmp[:, 1] > lo_y) & (r.zmp[:, 1] < hi_y))
     finally:
