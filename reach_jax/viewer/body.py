@@ -54,11 +54,15 @@ class MeshBody:
                             tuple(int(round(255 * c)) for c in rgba[:3])))  # fmt: skip
         return out
 
+    def _kinematics(self, qpos) -> mujoco.MjData:
+        d = self._d
+        d.qpos[:] = np.asarray(qpos, np.float64)
+        mujoco.mj_kinematics(self.rig.m, d)
+        return d
+
     def pose(self, qpos) -> tuple[np.ndarray, np.ndarray]:
         """(positions (G, 3) m, orientations (G, 4) wxyz) of the visual meshes for ``qpos`` (nq,)."""
-        m, d = self.rig.m, self._d
-        d.qpos[:] = np.asarray(qpos, np.float64)
-        mujoco.mj_kinematics(m, d)
+        d = self._kinematics(qpos)
         pos = d.geom_xpos[self.geoms] - self.shift
         quat = np.empty((self.geoms.size, 4))
         for i, g in enumerate(self.geoms):
@@ -67,10 +71,7 @@ class MeshBody:
 
     def site(self, qpos, hand: str) -> np.ndarray:
         """The palm site of ``hand`` (3,) in the posture frame for ``qpos`` (C MuJoCo, not the solver's FK)."""
-        m, d = self.rig.m, self._d
-        d.qpos[:] = np.asarray(qpos, np.float64)
-        mujoco.mj_kinematics(m, d)
-        return d.site_xpos[self.rig.palm_site[hand]] - self.shift
+        return self._kinematics(qpos).site_xpos[self.rig.palm_site[hand]] - self.shift
 
     def support(self) -> np.ndarray:
         """(K, 2) the support polygon of both feet at the reference pose, posture frame (m, counter-clockwise)."""

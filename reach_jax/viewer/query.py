@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import jax
 import numpy as np
 
 from reach_jax.errors import InvalidParameterError, UnknownNameError
@@ -74,10 +75,10 @@ def robot_by_name(name: str):
         from reach_jax.robot import drc_hubo
 
         return drc_hubo()
-    if name in ("g1", "apollo"):
-        from reach_jax import humanoid
+    if name in ROBOTS:
+        from reach_jax.humanoid import PRESETS
 
-        return getattr(humanoid, name)()
+        return PRESETS[name]()
     raise UnknownNameError(f"robot: {name!r} is not one of {ROBOTS}")
 
 
@@ -92,12 +93,11 @@ class PostureQuery:
     """
 
     def __init__(self, robot=None, dtype=np.float32):
-        from reach_jax.table import reach_table
-
-        robot = robot_by_name(robot if robot is not None else "drc-hubo") if not hasattr(robot, "arm") else robot
+        if robot is None or isinstance(robot, str):
+            robot = robot_by_name(robot or "drc-hubo")
         self.robot = robot.validate()
         self.dtype = np.dtype(dtype)
-        self._tables = {"right": reach_table(self.robot, "right")}  # the left one when a query needs it
+        self._tables = {}  # built when a query first needs them (the right one just below)
         self.body = None
         if self.robot.source is not None:
             from reach_jax.viewer.body import MeshBody
@@ -144,8 +144,6 @@ class PostureQuery:
         :class:`~reach_jax.errors.InvalidParameterError` for mm_des ≤ 0 or weights that are not positive;
         a target under the floor or out of reach is an answer with ``ok=False``, not an error.
         """
-        import jax
-
         from reach_jax.batch import select_postures, select_postures_two_hands
         from reach_jax.status import Status
 
@@ -184,31 +182,18 @@ class PostureQuery:
         mm = np.asarray(sol.mm, np.float64)[0].reshape(len(hands))
         err = np.broadcast_to(np.asarray(sol.hand_error, np.float64)[0], (len(hands),))  # two hands: the worse
         g = _geometry(*self._f32(theta, q), self.robot)
-        points = {k: np.asarray(v, np.float64) for k, v in g["points"].items()}
+        points = _points(g)
         ell = {h: _ellipsoid(g, h) for h in hands}
         qpos = None if self.body is None else self.body.posture(theta, q[hand], tgt[hand], hand)
         return Answer(status.name, True, status.meaning, theta, q, dict(zip(hands, mm.tolist())),
                       dict(zip(hands, err.tolist())), points, ell, tgt, 1e3 * (time.perf_counter() - t0),
                       qpos)  # fmt: skip
 
-    def ellipsoid(self, theta, q, hand: str) -> tuple[np.ndarray, np.ndarray]:
-        """(centre (3,), semi-axes (3, 3) as columns) of the palm's linear-velocity ellipsoid, world frame (m).
-
-        The semi-axes are the left singular vectors of J_v (the first three rows of
-        :func:`~reach_jax.kinematics.arm_jacobian`), rotated into the world by the shoulder's frame, times
-        the singular values and :data:`ELLIPSOID_SCALE`.
-        """
-        qs = {hand: q}
-        g = _geometry(*self._f32(theta, qs), self.robot)
-        return _ellipsoid(g, hand)
-
     def workspace(self, n: int = 10_000, hand: str = "right", mm_des: float | None = None, seed: int = 0):
         """``n`` random targets in a box around the shoulder, solved in one batch.
 
         Returns ``(targets (n, 3) m, status (n,) int codes, mm (n,))``, mm NaN where no valid posture.
         """
-        import jax
-
         from reach_jax.batch import select_postures
         from reach_jax.status import Status
 
@@ -237,8 +222,7 @@ class PostureQuery:
     def skeleton(self, theta, q: dict) -> dict:
         """The stick figure (:func:`reach_jax.plotting.skeleton`) of pelvis tasks ``theta`` and arms ``q`` (hand name
         -> (7,); a missing hand hangs), as NumPy (m, world frame)."""
-        g = _geometry(*self._f32(theta, q), self.robot)
-        return {k: np.asarray(v, np.float64) for k, v in g["points"].items()}
+        return _points(_geometry(*self._f32(theta, q), self.robot))
 
     def standing(self, tgt: dict, status: str, meaning: str, t0: float) -> Answer:
         """The answer without a posture: standing, arms hanging, ``ok=False``; ``t0``: the query's start."""
@@ -261,17 +245,12 @@ def _geometry_impl(theta, q_right, q_left, robot):
     return out
 
 
-def _geometry(theta, q_right, q_left, robot):
-    """The drawn geometry of a posture in one compiled call (eagerly it is ~100 small ops: ~0.1 s)."""
-    global _GEOMETRY
-    if _GEOMETRY is None:
-        import jax
-
-        _GEOMETRY = jax.jit(_geometry_impl)
-    return _GEOMETRY(theta, q_right, q_left, robot)
+_geometry = jax.jit(_geometry_impl)
+"""The drawn geometry of a posture in one compiled call (eagerly it is ~100 small ops: ~0.1 s)."""
 
 
-_GEOMETRY = None
+def _points(g: dict) -> dict:
+    return {k: np.asarray(v, np.float64) for k, v in g["points"].items()}
 
 
 def _ellipsoid(g: dict, hand: str) -> tuple[np.ndarray, np.ndarray]:
