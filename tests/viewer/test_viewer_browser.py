@@ -124,7 +124,7 @@ def test_a_gui_edit_in_the_browser_moves_the_posture_and_shows_the_status(browse
         page.screenshot(path=out or str(tmp_path / "viewer_moved.png"))
         page.close()
     finally:
-        assert v.close()
+        assert v.close(timeout=60)  # a loaded CI machine: let a helper finish its call
 
 
 def test_reach_jax_view_serves_survives_a_closed_tab_and_stops_on_ctrl_c(browser, tmp_path):

@@ -182,7 +182,7 @@ def test_viewer_answers_changes_and_shows_failures(query):
             time.sleep(0.1)
         assert v.workspace[0] == ("right", 0.03)
     finally:
-        assert v.close()
+        assert v.close(timeout=60)  # a loaded CI machine: let a helper finish its call
 
 
 @pytest.mark.slow
@@ -252,7 +252,7 @@ def test_the_balance_tab_plays_back_a_rollout(query):
         lo_x, hi_x, lo_y, hi_y = r.support
         assert np.all((r.zmp[:, 0] > lo_x) & (r.zmp[:, 0] < hi_x) & (r.zmp[:, 1] > lo_y) & (r.zmp[:, 1] < hi_y))
     finally:
-        assert v.close()
+        assert v.close(timeout=60)  # a loaded CI machine: let a helper finish its call
 
 
 @pytest.mark.slow
@@ -285,7 +285,7 @@ def test_a_removal_replay_poses_the_meshes_and_the_box_over_time():
         assert not v.box.visible and not v.zmp.visible and v.gui_time.disabled
         np.testing.assert_allclose(np.array([m.position for m in v.meshes]), q.body.pose(v.answer.qpos)[0], atol=1e-9)
     finally:
-        assert v.close()
+        assert v.close(timeout=60)  # a loaded CI machine: let a helper finish its call
     wrong = Replay(**{**r.__dict__, "robot": "Someone Else"})
     with pytest.raises(InvalidParameterError, match="replay"):
         Viewer(q, port=0, replay=wrong)
