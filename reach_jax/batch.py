@@ -32,8 +32,8 @@ from reach_jax.selection import (
     PASSES,
     REACH,
     PostureSolution,
+    retry_distance,
     select_passes,
-    select_posture,
     select_posture_two_hands,
     solve_pelvis_one,
 )
@@ -81,21 +81,33 @@ _LANE_FIELDS = ("theta", "lam", "l0", "status", "iterations", "kkt", "q_arm", "m
 _SELECT_STATIC = ("hand", "options", "ik_options", "mm_rtol", "invalid", "reach", "refine", "refine_options")
 
 
-@functools.partial(jax.jit, static_argnames=_SELECT_STATIC)
-def select_batch(
-    targets, mm_des, orientation, theta0, weights, payload, robot, table, hand, options, ik_options, mm_rtol,
+def _select_lanes(
+    targets, mm_des, orientation, theta0, weights, payload, live, robot, table, hand, options, ik_options, mm_rtol,
     invalid="nan", reach="band", refine="off", refine_options=RefineOptions(),
 ):  # fmt: skip
-    def one(t, m, o, t0, w, p):
-        return select_posture(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, payload=p, reach=reach)
-
     args = (targets, mm_des, orientation, theta0, weights)
-    sol = jax.vmap(one)(*args, payload)
+    sol = _pooled_passes((*args, payload), live, robot, table, hand, options, ik_options, mm_rtol, reach)
     refine = resolve_mode(refine, robot.arm)  # here the robot is traced: "auto" is "off" (select_postures decides it)
     if refine != "off":  # in every lane: the program that runs on accelerators and under a user's jit
         out = _refine_lanes(*args, sol.theta, sol.q_arm, robot, hand, refine_options, ik_options, mm_rtol)
         sol = _take_refined(sol, out, args[0], args[3], args[4], robot, hand, refine)
     return _finish(sol, invalid)
+
+
+@functools.partial(jax.jit, static_argnames=_SELECT_STATIC)
+def select_batch(
+    targets, mm_des, orientation, theta0, weights, payload, robot, table, hand, options, ik_options, mm_rtol,
+    invalid="nan", reach="band", refine="off", refine_options=RefineOptions(),
+):  # fmt: skip
+    """``select_posture`` over a batch (every lane live): the program under a user's ``jit``."""
+    return _select_lanes(
+        targets, mm_des, orientation, theta0, weights, payload, None, robot, table, hand, options, ik_options,
+        mm_rtol, invalid, reach, refine, refine_options,
+    )  # fmt: skip
+
+
+_select_block = jax.jit(_select_lanes, static_argnames=_SELECT_STATIC)
+"""``select_batch`` with a per-lane ``live`` mask (padding lanes False, never solved): the eager blocks."""
 
 
 def _refine_lanes(targets, mm_des, orientation, theta0, weights, theta_s, q_s, robot, hand, options, ik_options,
@@ -158,77 +170,122 @@ def _refine_on_host(sol: PostureSolution, args, robot, hand, mode, options, ik_o
     return jax.tree_util.tree_map(jnp.asarray, full)
 
 
-@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "reach", "passes"))
-def _select_state_batch(
-    targets, mm_des, orientation, theta0, weights, payload, ask, frac, robot, table, hand, options, ik_options, mm_rtol,
-    reach="band", passes=1,
-):  # fmt: skip
-    """``passes`` passes of ``select_passes`` per lane from the retry state (ask, frac); unmasked.
-    ``ask`` and ``frac`` None: from the start (the first pass)."""
+def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol, reach, chunk=None) -> PostureSolution:
+    """select_posture's passes over a batch, every pass on a pool of the lanes that still need one.
 
-    def one(t, m, o, t0, w, p, *state):
-        retry = tuple(state) if state else None
-        return select_passes(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, passes, p, reach, retry)
+    The answers of :func:`~reach_jax.selection.select_posture`'s in-lane loop (a lane's passes and their order
+    are the same), at the cost of the passes that run: a lane leaves the pool once it met mm_des, or no retry
+    can help it, or it had ``PASSES`` passes. Each step runs one pass on the next ``chunk`` lanes of the pool
+    (gathered by ``jnp.nonzero`` with a static size, scattered back); a step with an empty pool is skipped
+    (``lax.cond``). The step budget is static, so the program has one copy of the pass, runs under a user's
+    ``jit``, ``vmap`` and ``grad`` (a fixed-trip ``fori_loop``), and never leaves a lane short of its passes.
+    Under a ``vmap`` over whole batches the skip becomes a select, and every step runs.
 
-    state = () if ask is None else (ask, frac)
-    return jax.vmap(one)(targets, mm_des, orientation, theta0, weights, payload, *state)
+    ``args``: (targets, mm_des, orientation, theta0, weights, payload), N lanes each. ``live``: (N,) bool or
+    None (all): lanes False (padding) never run, and hold zeros. ``chunk``: lanes a step;
+    default ⌈N/8⌉, at least min(N, 256): the first passes take 8 steps, and skip the nearest distance that only
+    a retry reads; the retries (a few per cent of the lanes) one or two more. The step budget is static,
+    ``PASSES·⌈N/chunk⌉ + PASSES``, enough for every lane's passes (a step is full or runs the whole pool).
+    """
+    n = int(args[0].shape[0])
+    c = min(n, chunk or max(256, -(-n // _POOL_STEPS)))
+    steps = PASSES * -(-n // c) + PASSES  # ⌊PASSES·N/c⌋ full steps at most, then ≤ PASSES on a small pool
+
+    @jax.jit  # traced once: eval_shape below and the loop's body share the trace
+    def run(lanes, ask, frac):
+        return _pass_lanes(lanes, ask, frac, robot, table, hand, options, ik_options, mm_rtol, reach)
+
+    mm = args[1]
+    zeros = jnp.zeros(n, mm.dtype)
+    shape = jax.eval_shape(run, [x[:c] for x in args], mm[:c], zeros[:c])[0]
+    sol = jax.tree_util.tree_map(lambda s: jnp.zeros((n, *s.shape[1:]), s.dtype), shape)
+    done = jnp.zeros(n, jnp.int32)  # passes run
+
+    def step(carry):
+        sol, ask, frac, settled, done = carry
+        pool = ~settled & (done < PASSES)
+        fresh = pool & (done == 0)
+        pool = jnp.where(jnp.any(fresh), fresh, pool)  # first passes first: their steps skip the nearest distance
+        idx = jnp.nonzero(pool, size=c, fill_value=n)[0]  # n: an empty slot, dropped on the way back
+        take = jnp.minimum(idx, n - 1)
+        part, (a, f, s) = run([x[take] for x in args], ask[take], jnp.where(idx < n, frac[take], 0.0))
+
+        def put(full, new):
+            return full.at[idx].set(new, mode="drop")
+
+        sol = jax.tree_util.tree_map(put, sol, part)
+        return sol, put(ask, a), put(frac, f), put(settled, s), put(done, done[take] + 1)
+
+    def body(_, carry):
+        pending = jnp.any(~carry[3] & (carry[4] < PASSES))
+        return jax.lax.cond(pending, step, lambda x: x, carry)
+
+    settled = jnp.zeros(n, bool) if live is None else ~live
+    init = (sol, mm, zeros, settled, done)
+    return jax.lax.fori_loop(0, steps, body, init)[0]
+
+
+_POOL_STEPS = 8  # select_batch: the first pass in this many steps (_pooled_passes)
+
+
+def _pass_lanes(lanes, ask, frac, robot, table, hand, options, ik_options, mm_rtol, reach):
+    """One pass of ``select_passes`` in every lane of ``lanes`` (targets, mm_des, orientation, theta0, weights,
+    payload) from its retry state (ask, frac): the solution and the new state (ask, frac, settled). Only a retry
+    (frac > 0) reads the nearest distance, so a batch of first passes skips it (``lax.cond``)."""
+
+    def one(t, m, o, t0, w, p, a, f, d):
+        return select_passes(t, m, o, t0, w, robot, table, hand, options, ik_options, mm_rtol, 1, p, reach, (a, f), d)
+
+    def near():
+        return jax.vmap(lambda t, m, o: retry_distance(t, m, o, robot, hand))(*lanes[:3])
+
+    skip = lambda: jnp.zeros_like(frac)  # noqa: E731
+    d = jax.lax.cond(jnp.any(frac > 0), near, skip) if reach == "band" else skip()
+    return jax.vmap(one)(*lanes, ask, frac, d)
+
+
+@functools.partial(jax.jit, static_argnames=("hand", "options", "ik_options", "mm_rtol", "reach"))
+def _pass_batch(targets, mm_des, orientation, theta0, weights, payload, ask, frac, robot, table, hand, options,
+                ik_options, mm_rtol, reach):  # fmt: skip
+    """:func:`_pass_lanes` as one program: the CPU's host passes (:func:`_select_on_host`)."""
+    lanes = (targets, mm_des, orientation, theta0, weights, payload)
+    return _pass_lanes(lanes, ask, frac, robot, table, hand, options, ik_options, mm_rtol, reach)
 
 
 def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reach, devices, progress=False):
-    """select_postures on the CPU: one pass in every lane, then further passes for the unsettled lanes only.
+    """select_postures on the CPU: one pass in every lane, then further passes for the unsettled lanes only,
+    compacted on the host.
 
-    The same passes and the same answers as the in-lane loop of :func:`select_posture`, at the cost of the
-    lanes that need them (a few per cent). Programs are compiled per bucket of lanes, not per N: up to 4096
-    lanes, one program of the next power of two (at least 64) runs the first pass and the retries. Above, the
-    first pass runs in chunks of 8192 lanes and skips what only a retry reads (the nearest distance), and the
-    retries run in chunks of 4096 lanes: two programs for every such N, compiled with the first call.
-    ``progress``: a progress bar over the first pass's chunks (on an interactive stderr).
+    The same passes and answers as :func:`_pooled_passes` and the in-lane loop of ``select_posture``. One
+    program runs them all, compiled per bucket of lanes, not per N: the next power of two (at least 64) up to
+    _FALLBACK_CHUNK lanes, and chunks of _FALLBACK_CHUNK above (first passes and retries alike; padding lanes
+    copy the chunk's first). On the CPU this beats the pool of :func:`_pooled_passes` (benchmarks/RESULTS.md).
+    ``progress``: a progress bar over the first passes (on an interactive stderr).
     """
     mm = args[1]
     static = (robot, table, hand, options, ik_options, mm_rtol, reach)
     n = int(mm.shape[0])
+    chunk = min(_FALLBACK_CHUNK, _bucket(n))
     host = [np.asarray(a) for a in args]
-
-    def lanes(idx):
-        return [jnp.asarray(a[idx]) for a in host]
-
-    def first(ids, size, fresh):  # the first pass; ``fresh``: the program without a retry state
-        state = (None, None) if fresh else (jnp.asarray(host[1][_padded(ids, size)]), jnp.zeros(size, mm.dtype))
-        return _on_lanes(_select_state_batch, host, ids, size, static, devices, state)
-
-    if n <= _FALLBACK_CHUNK:
-        chunk = _bucket(n)
-        sol, (ask, frac, settled) = first(np.arange(n), chunk, fresh=False)
-    else:
-        chunk = _FALLBACK_CHUNK
-        parts = []
-        with progress_bar(n, "selecting postures", enabled=progress) as bar:
-            for s in range(0, n, _FIRST_CHUNK):
-                parts.append(first(np.arange(s, min(s + _FIRST_CHUNK, n)), _FIRST_CHUNK, fresh=True))
-                bar.advance(min(_FIRST_CHUNK, n - s))
-        sol, (ask, frac, settled) = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *parts)
-    key = ("select", chunk, str(mm.dtype), robot.name, table.robot_key, hand, options, ik_options, mm_rtol, reach)
-    if n > _FALLBACK_CHUNK and key not in _FALLBACK_COMPILED:  # compiled with the first call: later calls never do
-        z = np.zeros(chunk, int)
-        _select_state_batch(*lanes(z), mm[z], jnp.zeros(chunk, mm.dtype), *static)
-        _FALLBACK_COMPILED.add(key)
-    state = [np.array(x) for x in (ask, frac, settled)]
+    state = [np.array(host[1]), np.zeros(n, host[1].dtype), np.zeros(n, bool)]  # ask, frac, settled
     out = None
-    for _ in range(PASSES - 1):
-        redo = np.nonzero(~state[2])[0]
-        if redo.size == 0:
-            break
-        out = out if out is not None else jax.tree_util.tree_map(np.array, sol)
-        for s in range(0, redo.size, chunk):
-            ids = redo[s : s + chunk]
-            idx = _padded(ids, chunk)
-            alt, st = _select_state_batch(*lanes(idx), jnp.asarray(state[0][idx]), jnp.asarray(state[1][idx]), *static)
-            k = ids.size
-            for name in _LANE_FIELDS:
-                getattr(out, name)[ids] = np.asarray(getattr(alt, name))[:k]
-            for j in range(3):
-                state[j][ids] = np.asarray(st[j])[:k]
-    return jax.tree_util.tree_map(jnp.asarray, sol if out is None else out)
+    with progress_bar(n, "selecting postures", enabled=progress and n > chunk) as bar:
+        for k in range(PASSES):
+            redo = np.arange(n) if k == 0 else np.nonzero(~state[2])[0]
+            for s in range(0, redo.size, chunk):
+                ids = redo[s : s + chunk]
+                idx = _padded(ids, chunk)
+                extra = (jnp.asarray(state[0][idx]), jnp.asarray(state[1][idx]))
+                alt, st = _on_lanes(_pass_batch, host, ids, chunk, static, devices, extra)
+                if out is None:  # the first chunk's fields, as writable host arrays of N lanes
+                    out = jax.tree_util.tree_map(lambda v: np.zeros((n, *v.shape[1:]), v.dtype), alt)
+                for name in _LANE_FIELDS:
+                    getattr(out, name)[ids] = getattr(alt, name)
+                for j in range(3):
+                    state[j][ids] = st[j]
+                if k == 0:
+                    bar.advance(ids.size)
+    return jax.tree_util.tree_map(jnp.asarray, out)
 
 
 @functools.partial(jax.jit, static_argnames=("options", "ik_options", "mm_rtol"))
@@ -363,7 +420,6 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
 
 
 _FALLBACK_CHUNK = 4096
-_FIRST_CHUNK = 8192  # select_postures' first pass above _FALLBACK_CHUNK lanes
 _MIN_BUCKET = 64  # the least lanes a host program is compiled for
 _PROGRESS_CHUNK = 65_536  # select_postures(progress=True) on an accelerator
 _FALLBACK_COMPILED: set = set()
@@ -467,19 +523,22 @@ def select_postures(
     to = functools.partial(V.to_jax, dtype=dtype)
     args = [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))]
     options, ik_options = options or SolverOptions(), resolve_method(ik_options or ArmIKOptions(), base.arm)
-    if host_fallback() and not V.traced(args, robot, table):  # retries for the unsettled lanes only
+    static = (robot, table, hand, options, ik_options, float(mm_rtol), invalid, reach, refine, refine_options)
+    if V.traced(args, robot, table):  # inside a user's jit / vmap / grad: every lane in-lane, no host round trip
+        return sharding.call(select_batch, args, static, devices)
+    if host_fallback():  # the CPU: retries for the unsettled lanes only, compacted on the host
         sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices, progress)
         if refine != "off":
             sol = _refine_on_host(sol, args, robot, hand, refine, refine_options, ik_options, float(mm_rtol))
         return _finish(sol, invalid)
-    static = (robot, table, hand, options, ik_options, float(mm_rtol), invalid, reach, refine, refine_options)
-    if not progress or n <= _PROGRESS_CHUNK or V.traced(args, robot, table):
-        return sharding.call(select_batch, args, static, devices)
+    if not progress or n <= _PROGRESS_CHUNK:  # one program, every lane live
+        return sharding.call(_select_block, [*args, jnp.ones(n, bool)], static, devices)
     host, parts = [np.asarray(a) for a in args], []
-    with progress_bar(n, "selecting postures") as bar:
+    with progress_bar(n, "selecting postures") as bar:  # one program for every chunk: the last one padded
         for s in range(0, n, _PROGRESS_CHUNK):
             ids = np.arange(s, min(s + _PROGRESS_CHUNK, n))
-            parts.append(_on_lanes(select_batch, host, ids, _PROGRESS_CHUNK, static, devices))
+            live = jnp.asarray(np.arange(_PROGRESS_CHUNK) < ids.size)  # padding lanes are never solved
+            parts.append(_on_lanes(_select_block, host, ids, _PROGRESS_CHUNK, static, devices, (live,)))
             bar.advance(ids.size)
     return jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs)), *parts)
 

@@ -252,11 +252,12 @@ def select_posture(
 @full_precision
 def select_passes(
     target, mm_des, orientation, theta0, weights, robot, table, hand, options, ik_options, mm_rtol, passes, payload,
-    reach, retry=None,
+    reach, retry=None, d_near=None,
 ):  # fmt: skip
     """``select_posture`` and its retry state ``(ask, frac, settled)``: ``settled`` lanes met mm_des, or no
     retry can help them (non-finite input, mm_des above the table). ``retry``: the ``(ask, frac)`` to start
-    from (default: the first pass); the batched entry point re-runs unsettled lanes from it on the host."""
+    from (default: the first pass); the batched entry points re-run unsettled lanes from it. ``d_near``:
+    :func:`retry_distance` of the lane, when the caller computed it (only a retry, frac > 0, reads it)."""
     finite = _all_finite(target, mm_des, orientation)
     mm_safe = jnp.where(finite, mm_des, 0.0)
     rpy = jnp.where(finite, orientation, 0.0)
@@ -264,7 +265,8 @@ def select_passes(
 
     # the nearest distance only moves a retry's l0 (frac > 0): one pass from the start needs none
     first_only = retry is None and passes == 1
-    d_near = nearest_distance(tgt, robot, hand) if reach == "band" and not first_only else None
+    if d_near is None and reach == "band" and not first_only:
+        d_near = nearest_distance(tgt, robot, hand)
 
     def one_pass(ask, frac):
         l0, mm_ok = _shoulder_distance(table, ask, rpy, tgt, theta0, robot, hand, reach, frac, d_near)
@@ -350,6 +352,13 @@ def _shoulder_distance(table, mm_des, rpy, target, theta0, robot, hand, reach: s
 
 
 @full_precision
+def retry_distance(target, mm_des, orientation, robot: HumanoidModel, hand: str):
+    """The ``d_near`` of :func:`select_passes` for one lane: :func:`nearest_distance` of its target (a
+    placeholder target where the lane's input is not finite, as ``select_passes`` uses)."""
+    finite = _all_finite(target, mm_des, orientation)
+    return nearest_distance(jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype)), robot, hand)
+
+
 def nearest_distance(target, robot: HumanoidModel, hand: str, n: int = _NEAR_GRID):
     """The least shoulder-to-target distance (m) over pitch × yaw within the bounds, the height at each node in
     closed form (θ1 = T_z − P_z(θ1 = 0), clipped to its bounds; eq. 2.6): an n × n grid over the bounds, then

@@ -355,3 +355,50 @@ def test_progress_chunks_an_accelerator_batch_into_one_program(robot, small_tabl
     np.testing.assert_array_equal(np.asarray(out.status[128:]), np.asarray(tail.status[:2]))
     np.testing.assert_array_equal(np.asarray(out.q_arm[128:]), np.asarray(tail.q_arm[:2]))
     assert np.mean(rj.Status.is_ok(np.asarray(out.status))) > 0.5  # the answers are answers, not padding
+
+
+def test_pooled_passes_match_the_in_lane_loop(robot, small_table):
+    """``select_batch`` (the program under a user's jit and on an accelerator) runs ``select_posture``'s passes on
+    a pool of the lanes that still need one (``batch._pooled_passes``). Its answers are the in-lane loop's, lane
+    for lane, for any step width: here 24 lanes in steps of 3 (first passes, retries and a short last pool) and
+    of 24. Some lanes need a retry (one pass alone answers them differently), so the pool is exercised; padding
+    lanes (``live`` False) are never solved and change no other lane."""
+    from reach_jax import batch
+    from reach_jax.arm import ArmIKOptions, resolve_method
+    from reach_jax.selection import MM_RTOL, PASSES, select_posture
+    from reach_jax.solver import SolverOptions
+
+    n = 24
+    rng = np.random.default_rng(31)
+    T = np.column_stack([rng.uniform(-0.1, 0.6, n), rng.uniform(-0.9, 0.1, n), rng.uniform(0.4, 1.3, n)])
+    mm = rng.uniform(0.02, 0.05, n)
+    args = (T, mm, np.zeros((n, 3)), np.zeros((n, 3)), np.ones((n, 3)), np.zeros(n))
+    args = tuple(jnp.asarray(a) for a in args)
+    ik, opt = resolve_method(ArmIKOptions(), robot.arm), SolverOptions()
+
+    def in_lane(passes):
+        def one(t, m, o, t0, w, p):
+            return select_posture(t, m, o, t0, w, robot, small_table, "right", opt, ik, MM_RTOL, passes, p)
+
+        return jax.jit(jax.vmap(one))(*args)
+
+    ref, once = in_lane(PASSES), in_lane(1)
+    assert np.any(np.asarray(ref.status) != np.asarray(once.status))  # retries change answers here
+
+    def pooled(live, chunk):
+        fn = jax.jit(lambda a, lv: batch._pooled_passes(a, lv, robot, small_table, "right", opt, ik, MM_RTOL,
+                                                        "band", chunk=chunk))  # fmt: skip
+        return fn(args, live)
+
+    fields = ("status", "theta", "l0", "q_arm", "mm", "hand_error", "iterations")
+    for chunk in (3, n):
+        got = pooled(None, chunk)
+        for name in fields:
+            np.testing.assert_allclose(np.asarray(getattr(got, name)), np.asarray(getattr(ref, name)), atol=1e-12,
+                                       err_msg=f"{name}, steps of {chunk}")  # fmt: skip
+    live = np.arange(n) % 5 != 0
+    got = pooled(jnp.asarray(live), 3)
+    for name in fields:
+        value = np.asarray(getattr(got, name))
+        np.testing.assert_allclose(value[live], np.asarray(getattr(ref, name))[live], atol=1e-12, err_msg=name)
+        assert np.all(value[~live] == 0), name  # never solved
