@@ -421,6 +421,7 @@ def _fallback_start(sol: PostureSolution, args, robot, hand, options: SolverOpti
 
 _FALLBACK_CHUNK = 4096
 _MIN_BUCKET = 64  # the least lanes a host program is compiled for
+_POOL_MAX = 16_384  # select_postures on the CPU: up to this many lanes, one pooled program (_pooled_passes)
 _PROGRESS_CHUNK = 65_536  # select_postures(progress=True) on an accelerator
 _FALLBACK_COMPILED: set = set()
 
@@ -492,10 +493,15 @@ def select_postures(
             lanes refined run it; on an accelerator or under a user's jit every lane does. Displacement
             objective only.
         refine_options: :class:`~reach_jax.refine.RefineOptions`.
-        progress: show a progress bar on an interactive stderr for a large batch. On the CPU the first
-            pass runs in chunks of 8192 lanes anyway; on an accelerator a batch of more than 65,536 lanes
-            then runs in chunks of 65,536 (the last padded: one program, and bounded memory) instead of as
-            one program.
+        progress: show a progress bar on an interactive stderr for a large batch. On the CPU the passes
+            run in chunks of 4096 lanes anyway; on an accelerator a batch of more than 65,536 lanes then
+            runs in chunks of 65,536 (the last padded with lanes that are never solved: one program, and
+            bounded memory) instead of as one program.
+
+    Each lane runs up to ``PASSES`` passes (table → pelvis → arm), until one meets mm_des. On the CPU the
+    retries run on the unsettled lanes only, compacted on the host; on an accelerator and under a user's
+    ``jit`` a pool of the unsettled lanes is compacted on the device (``jnp.nonzero`` with a static size, a
+    fixed step budget), so a lane's retries cost only that lane. The answers are the same either way.
     """
     check_hand(hand)
     if invalid not in INVALID:
@@ -526,8 +532,15 @@ def select_postures(
     static = (robot, table, hand, options, ik_options, float(mm_rtol), invalid, reach, refine, refine_options)
     if V.traced(args, robot, table):  # inside a user's jit / vmap / grad: every lane in-lane, no host round trip
         return sharding.call(select_batch, args, static, devices)
-    if host_fallback():  # the CPU: retries for the unsettled lanes only, compacted on the host
-        sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices, progress)
+    if host_fallback():  # the CPU: retries for the unsettled lanes only; the refinement too, and the NaN mask after
+        if n <= _POOL_MAX:  # a small batch: one pooled program of the next power of two (padding lanes never run)
+            size, keep = _bucket(n), (*static[:6], "keep", reach, "off", RefineOptions())
+            live = (jnp.asarray(np.arange(size) < n),)
+            sol = _on_lanes(_select_block, [np.asarray(a) for a in args], np.arange(n), size, keep, devices, live)
+            sol = jax.tree_util.tree_map(jnp.asarray, sol)
+        else:  # compacted on the host: at 1e5 lanes ~12 % faster than pooled blocks (benchmarks/RESULTS.md)
+            sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices,
+                                  progress)  # fmt: skip
         if refine != "off":
             sol = _refine_on_host(sol, args, robot, hand, refine, refine_options, ik_options, float(mm_rtol))
         return _finish(sol, invalid)
