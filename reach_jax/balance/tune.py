@@ -208,9 +208,11 @@ BOUNDS = {"wn": (2.0, 9.0), "zeta": (0.3, 1.5), "wn_obs": (4.0, 30.0), "zeta_obs
 """Box the tuner projects onto (k_p below 1/|D| ≈ 0.26, where the ZMP feedthrough closes an algebraic loop)."""
 
 
-def log_bounds(dtype) -> tuple[jax.Array, jax.Array]:
-    """(lo, hi), each (12,): :data:`BOUNDS` as bounds on the log-parameters of :func:`design_to_params`."""
-    return tuple(jnp.log(jnp.asarray([BOUNDS[f][i] for f in TUNED for _ in range(2)], dtype)) for i in (0, 1))
+def log_bounds(dtype, bounds: dict | None = None) -> tuple[jax.Array, jax.Array]:
+    """(lo, hi), each (12,): ``bounds`` ({field: (lo, hi)} for every field of :data:`TUNED`; default
+    :data:`BOUNDS`) as bounds on the log-parameters of :func:`design_to_params`, both planes alike."""
+    bounds = BOUNDS if bounds is None else bounds
+    return tuple(jnp.log(jnp.asarray([bounds[f][i] for f in TUNED for _ in range(2)], dtype)) for i in (0, 1))
 
 
 def design_to_params(d: DesignParams) -> jax.Array:

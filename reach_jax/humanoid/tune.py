@@ -26,7 +26,7 @@ import optax
 from reach_jax._util import mjx as _mjx
 from reach_jax._util.linalg import full_precision
 from reach_jax.balance.controller import DesignParams
-from reach_jax.balance.tune import TUNED, TuneResult, descend, design_to_params, params_to_design
+from reach_jax.balance.tune import TuneResult, descend, design_to_params, log_bounds, params_to_design
 from reach_jax.errors import InvalidParameterError
 from reach_jax.humanoid import removal
 from reach_jax.humanoid import sequence as hseq
@@ -41,6 +41,13 @@ class WindowLoss:
     segments: float = 1.5
     margin: float = 0.04
     w_u: float = 0.05
+
+
+BOUNDS = {"wn": (1.0, 60.0), "zeta": (0.2, 2.0), "wn_obs": (2.0, 150.0), "zeta_obs": (0.2, 2.0), "kp": (1e-4, None),
+          "ki": (1e-3, 20.0)}  # fmt: skip
+"""The box :func:`tune` projects onto (wider than the pendulum's :data:`reach_jax.balance.tune.BOUNDS`), one
+(lo, hi) per field of ``TUNED``. k_p's upper end is set per robot by ``tune``: 0.5/|D|, D its ZMP feedthrough
+(eq. 3.2)."""
 
 
 @full_precision
@@ -95,10 +102,7 @@ def tune(
     u_max = f32(init.u_max)
     theta = f32(design_to_params(init))
     d_ft = max(abs(float(removal.controller(sim).plant_d.D[i])) for i in range(2))
-    lo = {"wn": 1.0, "zeta": 0.2, "wn_obs": 2.0, "zeta_obs": 0.2, "kp": 1e-4, "ki": 1e-3}
-    hi = {"wn": 60.0, "zeta": 2.0, "wn_obs": 150.0, "zeta_obs": 2.0, "kp": 0.5 / d_ft, "ki": 20.0}
-    lo = jnp.log(f32([lo[f] for f in TUNED for _ in range(2)]))
-    hi = jnp.log(f32([hi[f] for f in TUNED for _ in range(2)]))
+    lo, hi = log_bounds(hsim.sim_dtype(), {**BOUNDS, "kp": (BOUNDS["kp"][0], 0.5 / d_ft)})
     theta = jnp.clip(theta, lo, hi)
     args = (hsim.mjx_model(sim), f32(keys.qpos), ff, f32(xy), f32(masses), u_max)
     fn = _value_and_grad(sim, window)
