@@ -31,6 +31,9 @@ def table(results: dict) -> str:
 def main(paths: list[str]) -> int:
     for p in paths:
         d = json.loads(pathlib.Path(p).read_text())
+        if not d.get("results"):  # another script's raw figures (humanoid_removal.py, balance --monte-carlo)
+            print(f"<!-- {p}: not a `reach-jax bench --save` file, skipped -->\n")
+            continue
         env = next(iter(d["results"].values()))["env"]
         print(f"<!-- {p}: {env['device']}, jax {env['jax']}, mujoco {env.get('mujoco')}, {env['date']} -->")
         print(table(d["results"]))
