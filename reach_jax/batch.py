@@ -5,7 +5,7 @@
 :mod:`reach_jax.selection` over a batch, in one place for the compile policy: the jitted programs
 (``solve_pelvis_batch``, ``select_batch``) are keyed by their static settings, and on the CPU the host
 paths compile per bucket of lanes, not per batch size. Traced (inside a user's ``jit``/``vmap``/``grad``)
-every lane runs in-lane, with no host round trip.
+the retries run on a pool compacted on the device (:func:`_pooled_passes`), with no host round trip.
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ _LANE_FIELDS = ("theta", "lam", "l0", "status", "iterations", "kkt", "q_arm", "m
 _SELECT_STATIC = ("hand", "options", "ik_options", "mm_rtol", "invalid", "reach", "refine", "refine_options")
 
 
-def _select_lanes(
+def _select_batch_lanes(
     targets, mm_des, orientation, theta0, weights, payload, live, robot, table, hand, options, ik_options, mm_rtol,
     invalid="nan", reach="band", refine="off", refine_options=RefineOptions(),
 ):  # fmt: skip
@@ -100,13 +100,13 @@ def select_batch(
     invalid="nan", reach="band", refine="off", refine_options=RefineOptions(),
 ):  # fmt: skip
     """``select_posture`` over a batch (every lane live): the program under a user's ``jit``."""
-    return _select_lanes(
+    return _select_batch_lanes(
         targets, mm_des, orientation, theta0, weights, payload, None, robot, table, hand, options, ik_options,
         mm_rtol, invalid, reach, refine, refine_options,
     )  # fmt: skip
 
 
-_select_block = jax.jit(_select_lanes, static_argnames=_SELECT_STATIC)
+_select_block = jax.jit(_select_batch_lanes, static_argnames=_SELECT_STATIC)
 """``select_batch`` with a per-lane ``live`` mask (padding lanes False, never solved): the eager blocks."""
 
 
@@ -184,8 +184,10 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
     ``args``: (targets, mm_des, orientation, theta0, weights, payload), N lanes each. ``live``: (N,) bool or
     None (all): lanes False (padding) never run, and hold zeros. ``chunk``: lanes a step;
     default ⌈N/8⌉, at least min(N, 256): the first passes take 8 steps, and skip the nearest distance that only
-    a retry reads; the retries (a few per cent of the lanes) one or two more. The step budget is static,
-    ``PASSES·⌈N/chunk⌉ + PASSES``, enough for every lane's passes (a step is full or runs the whole pool).
+    a retry reads; the retries (about a fifth of the lanes on random targets) a few more. Every step costs a full
+    chunk (empty slots repeat lane N − 1, and are dropped). The step budget is static, ``PASSES·⌈N/chunk⌉ +
+    PASSES``: full steps, at most one short step of first passes, and at most PASSES − 1 steps that run the whole
+    remaining pool.
     """
     n = int(args[0].shape[0])
     c = min(n, chunk or max(256, -(-n // _POOL_STEPS)))
@@ -207,8 +209,13 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
         fresh = pool & (done == 0)
         pool = jnp.where(jnp.any(fresh), fresh, pool)  # first passes first: their steps skip the nearest distance
         idx = jnp.nonzero(pool, size=c, fill_value=n)[0]  # n: an empty slot, dropped on the way back
-        take = jnp.minimum(idx, n - 1)
-        part, (a, f, s) = run([x[take] for x in args], ask[take], jnp.where(idx < n, frac[take], 0.0))
+        take, slot = jnp.minimum(idx, n - 1), idx < n
+
+        def gather(x):  # an empty slot's copy of lane N − 1 sends no gradient back to it
+            g = x[take]
+            return jnp.where(slot.reshape(slot.shape + (1,) * (g.ndim - 1)), g, jax.lax.stop_gradient(g))
+
+        part, (a, f, s) = run([gather(x) for x in args], ask[take], jnp.where(slot, frac[take], 0.0))
 
         def put(full, new):
             return full.at[idx].set(new, mode="drop")
@@ -220,7 +227,7 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
         pending = jnp.any(~carry[3] & (carry[4] < PASSES))
         return jax.lax.cond(pending, step, lambda x: x, carry)
 
-    settled = jnp.zeros(n, bool) if live is None else ~live
+    settled = jnp.zeros(n, bool) if live is None else ~jnp.asarray(live, bool)
     init = (sol, mm, zeros, settled, done)
     return jax.lax.fori_loop(0, steps, body, init)[0]
 
@@ -257,10 +264,10 @@ def _select_on_host(args, robot, table, hand, options, ik_options, mm_rtol, reac
     compacted on the host.
 
     The same passes and answers as :func:`_pooled_passes` and the in-lane loop of ``select_posture``. One
-    program runs them all, compiled per bucket of lanes, not per N: the next power of two (at least 64) up to
-    _FALLBACK_CHUNK lanes, and chunks of _FALLBACK_CHUNK above (first passes and retries alike; padding lanes
-    copy the chunk's first). On the CPU this beats the pool of :func:`_pooled_passes` (benchmarks/RESULTS.md).
-    ``progress``: a progress bar over the first passes (on an interactive stderr).
+    program runs them all, in chunks of _FALLBACK_CHUNK lanes (first passes and retries alike; padding lanes
+    copy the chunk's first; fewer lanes: the next power of two, at least 64), compiled once, not per N.
+    ``select_postures`` runs it above _POOL_MAX lanes, where it beat pooled blocks by about 15 % at 1e5 lanes
+    (benchmarks/RESULTS.md). ``progress``: a progress bar over the first passes (on an interactive stderr).
     """
     mm = args[1]
     static = (robot, table, hand, options, ik_options, mm_rtol, reach)
@@ -493,15 +500,15 @@ def select_postures(
             lanes refined run it; on an accelerator or under a user's jit every lane does. Displacement
             objective only.
         refine_options: :class:`~reach_jax.refine.RefineOptions`.
-        progress: show a progress bar on an interactive stderr for a large batch. On the CPU the passes
-            run in chunks of 4096 lanes anyway; on an accelerator a batch of more than 65,536 lanes then
-            runs in chunks of 65,536 (the last padded with lanes that are never solved: one program, and
-            bounded memory) instead of as one program.
+        progress: show a progress bar on an interactive stderr for a large batch: on the CPU above 16,384
+            lanes (whose passes run in chunks of 4096 lanes anyway); on an accelerator above 65,536 lanes,
+            which then run in chunks of 65,536 (the last padded with lanes that are never solved: one
+            program, and bounded memory) instead of as one program.
 
-    Each lane runs up to ``PASSES`` passes (table → pelvis → arm), until one meets mm_des. On the CPU the
-    retries run on the unsettled lanes only, compacted on the host; on an accelerator and under a user's
-    ``jit`` a pool of the unsettled lanes is compacted on the device (``jnp.nonzero`` with a static size, a
-    fixed step budget), so a lane's retries cost only that lane. The answers are the same either way.
+    Each lane runs up to ``PASSES`` passes (table → pelvis → arm), until one meets mm_des. The retries run
+    on the unsettled lanes only: on a large CPU batch compacted on the host; on a small one, on an
+    accelerator and under a user's ``jit``, on a pool compacted on the device (``jnp.nonzero`` with a static
+    size, a fixed step budget; each step runs a chunk of the pool). The answers are the same either way.
     """
     check_hand(hand)
     if invalid not in INVALID:
@@ -530,7 +537,7 @@ def select_postures(
     args = [to(t), to(mm), to(rpy), to(th0), to(w), to(_payload(payload, n))]
     options, ik_options = options or SolverOptions(), resolve_method(ik_options or ArmIKOptions(), base.arm)
     static = (robot, table, hand, options, ik_options, float(mm_rtol), invalid, reach, refine, refine_options)
-    if V.traced(args, robot, table):  # inside a user's jit / vmap / grad: every lane in-lane, no host round trip
+    if V.traced(args, robot, table):  # inside a user's jit / vmap / grad: pooled on the device, no host round trip
         return sharding.call(select_batch, args, static, devices)
     if host_fallback():  # the CPU: retries for the unsettled lanes only; the refinement too, and the NaN mask after
         if n <= _POOL_MAX:  # a small batch: one pooled program of the next power of two (padding lanes never run)

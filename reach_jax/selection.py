@@ -359,6 +359,7 @@ def retry_distance(target, mm_des, orientation, robot: HumanoidModel, hand: str)
     return nearest_distance(jnp.where(finite, target, jnp.asarray(_SAFE_TARGET, target.dtype)), robot, hand)
 
 
+@full_precision
 def nearest_distance(target, robot: HumanoidModel, hand: str, n: int = _NEAR_GRID):
     """The least shoulder-to-target distance (m) over pitch × yaw within the bounds, the height at each node in
     closed form (θ1 = T_z − P_z(θ1 = 0), clipped to its bounds; eq. 2.6): an n × n grid over the bounds, then

@@ -390,7 +390,7 @@ def test_pooled_passes_match_the_in_lane_loop(robot, small_table):
                                                         "band", chunk=chunk))  # fmt: skip
         return fn(args, live)
 
-    fields = ("status", "theta", "l0", "q_arm", "mm", "hand_error", "iterations")
+    fields = ("status", "theta", "lam", "l0", "kkt", "q_arm", "mm", "hand_error", "iterations")
     for chunk in (3, n):
         got = pooled(None, chunk)
         for name in fields:

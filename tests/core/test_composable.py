@@ -79,3 +79,16 @@ def test_select_postures_under_jit_and_grad(robot, small_table):
     g = jax.grad(lambda t: jnp.nansum(f(t).theta))(T)
     assert np.all(np.isfinite(np.asarray(g))) and np.all(np.asarray(g[2]) == 0.0)
     assert np.any(np.asarray(g[0]) != 0.0)
+
+
+def test_select_postures_under_vmap_equals_each_batch(robot, small_table):
+    """A user's ``jax.vmap`` over whole batches: the pool's skipped steps become selects, and every batch's
+    answers are still its own eager call's (two batches of three lanes, one of them reversed)."""
+    batches = np.stack([T, T[::-1]])
+    got = jax.vmap(lambda t: rj.select_postures(t, 0.03, robot=robot, table=small_table))(jnp.asarray(batches))
+    for k in range(2):
+        eager = rj.select_postures(batches[k], 0.03, robot=robot, table=small_table)
+        np.testing.assert_array_equal(np.asarray(got.status[k]), np.asarray(eager.status))
+        for name in ("theta", "q_arm", "mm"):
+            np.testing.assert_allclose(np.asarray(getattr(got, name)[k]), np.asarray(getattr(eager, name)), atol=1e-10)
+    assert np.any(rj.Status.is_ok(np.asarray(got.status)))  # answers, not only failures
