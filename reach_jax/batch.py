@@ -545,7 +545,7 @@ def select_postures(
             live = (jnp.asarray(np.arange(size) < n),)
             sol = _on_lanes(_select_block, [np.asarray(a) for a in args], np.arange(n), size, keep, devices, live)
             sol = jax.tree_util.tree_map(jnp.asarray, sol)
-        else:  # compacted on the host: at 1e5 lanes ~12 % faster than pooled blocks (benchmarks/RESULTS.md)
+        else:  # compacted on the host: at 1e5 lanes about 15 % faster than pooled blocks (benchmarks/RESULTS.md)
             sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices,
                                   progress)  # fmt: skip
         if refine != "off":
