@@ -182,12 +182,12 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
     Under a ``vmap`` over whole batches the skip becomes a select, and every step runs.
 
     ``args``: (targets, mm_des, orientation, theta0, weights, payload), N lanes each. ``live``: (N,) bool or
-    None (all): lanes False (padding) never run, and hold zeros. ``chunk``: lanes a step;
-    default ⌈N/8⌉, at least min(N, 256): the first passes take 8 steps, and skip the nearest distance that only
-    a retry reads; the retries (about a fifth of the lanes on random targets) a few more. Every step costs a full
-    chunk (empty slots repeat lane N − 1, and are dropped). The step budget is static, ``PASSES·⌈N/chunk⌉ +
-    PASSES``: full steps, at most one short step of first passes, and at most PASSES − 1 steps that run the whole
-    remaining pool.
+    None (all): lanes False (padding) never run: they hold zeros and status MAX_ITER (no answer). ``chunk``:
+    lanes a step; default ⌈N/8⌉, at least min(N, 256): the first passes take 8 steps, and skip the nearest
+    distance that only a retry reads; the retries (about a fifth of the lanes on random targets) a few more. Every
+    step costs a full chunk (empty slots repeat lane N − 1, and are dropped). The step budget is static,
+    ``PASSES·⌈N/chunk⌉ + PASSES``: full steps, at most one short step of first passes, and at most PASSES − 1
+    steps that run the whole remaining pool.
     """
     n = int(args[0].shape[0])
     c = min(n, chunk or max(256, -(-n // _POOL_STEPS)))
@@ -201,6 +201,9 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
     zeros = jnp.zeros(n, mm.dtype)
     shape = jax.eval_shape(run, [x[:c] for x in args], mm[:c], zeros[:c])[0]
     sol = jax.tree_util.tree_map(lambda s: jnp.zeros((n, *s.shape[1:]), s.dtype), shape)
+    # a lane never solved (padding, live False) reads "not converged", never as an answer; every live lane's first
+    # pass overwrites it
+    sol = dataclasses.replace(sol, status=jnp.full(n, Status.MAX_ITER, sol.status.dtype))
     done = jnp.zeros(n, jnp.int32)  # passes run
 
     def step(carry):

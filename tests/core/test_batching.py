@@ -357,12 +357,14 @@ def test_progress_chunks_an_accelerator_batch_into_one_program(robot, small_tabl
     assert np.mean(rj.Status.is_ok(np.asarray(out.status))) > 0.5  # the answers are answers, not padding
 
 
-def test_pooled_passes_match_the_in_lane_loop(robot, small_table):
+@pytest.mark.parametrize("reach", ["band", "paper"])
+def test_pooled_passes_match_the_in_lane_loop(robot, small_table, reach):
     """``select_batch`` (the program under a user's jit and on an accelerator) runs ``select_posture``'s passes on
     a pool of the lanes that still need one (``batch._pooled_passes``). Its answers are the in-lane loop's, lane
-    for lane, for any step width: here 24 lanes in steps of 3 (first passes, retries and a short last pool) and
-    of 24. Some lanes need a retry (one pass alone answers them differently), so the pool is exercised; padding
-    lanes (``live`` False) are never solved and change no other lane."""
+    for lane, for any step width and either reach rule: here 24 lanes in steps of 3 (first passes, retries and a
+    short last pool) and of 24. Some lanes need a retry (one pass alone answers them differently), and some a
+    third or fourth pass (two passes answer them differently), so the pool runs retries of retries; padding lanes
+    (``live`` False) are never solved, read MAX_ITER (no answer) and change no other lane."""
     from reach_jax import batch
     from reach_jax.arm import ArmIKOptions, resolve_method
     from reach_jax.selection import MM_RTOL, PASSES, select_posture
@@ -378,16 +380,19 @@ def test_pooled_passes_match_the_in_lane_loop(robot, small_table):
 
     def in_lane(passes):
         def one(t, m, o, t0, w, p):
-            return select_posture(t, m, o, t0, w, robot, small_table, "right", opt, ik, MM_RTOL, passes, p)
+            return select_posture(t, m, o, t0, w, robot, small_table, "right", opt, ik, MM_RTOL, passes, p, reach)
 
         return jax.jit(jax.vmap(one))(*args)
 
-    ref, once = in_lane(PASSES), in_lane(1)
-    assert np.any(np.asarray(ref.status) != np.asarray(once.status))  # retries change answers here
+    def differ(a, b):
+        return np.any(np.asarray(a.status) != np.asarray(b.status)) or np.any(np.asarray(a.l0) != np.asarray(b.l0))
+
+    ref = in_lane(PASSES)
+    assert differ(ref, in_lane(1)) and differ(ref, in_lane(2))  # retries, and retries of retries, change answers
 
     def pooled(live, chunk):
         fn = jax.jit(lambda a, lv: batch._pooled_passes(a, lv, robot, small_table, "right", opt, ik, MM_RTOL,
-                                                        "band", chunk=chunk))  # fmt: skip
+                                                        reach, chunk=chunk))  # fmt: skip
         return fn(args, live)
 
     fields = ("status", "theta", "lam", "l0", "kkt", "q_arm", "mm", "hand_error", "iterations")
@@ -401,4 +406,5 @@ def test_pooled_passes_match_the_in_lane_loop(robot, small_table):
     for name in fields:
         value = np.asarray(getattr(got, name))
         np.testing.assert_allclose(value[live], np.asarray(getattr(ref, name))[live], atol=1e-12, err_msg=name)
-        assert np.all(value[~live] == 0), name  # never solved
+        never = rj.Status.MAX_ITER if name == "status" else 0
+        assert np.all(value[~live] == never), name  # never solved
