@@ -88,8 +88,13 @@ def _select_batch_lanes(
     args = (targets, mm_des, orientation, theta0, weights)
     sol = _pooled_passes((*args, payload), live, robot, table, hand, options, ik_options, mm_rtol, reach)
     refine = resolve_mode(refine, robot.arm)  # here the robot is traced: "auto" is "off" (select_postures decides it)
-    if refine != "off":  # in every lane: the program that runs on accelerators and under a user's jit
+    if refine == "all":  # every finite lane: in every lane
         out = _refine_lanes(*args, sol.theta, sol.q_arm, robot, hand, refine_options, ik_options, mm_rtol)
+        sol = _take_refined(sol, out, args[0], args[3], args[4], robot, hand, refine)
+    elif refine == "failed":  # the lanes the two stages leave without an answer: on a pool of them
+        need = ~Status.is_ok_jax(sol.status) & (sol.status != Status.NONFINITE_INPUT)
+        need = need if live is None else need & jnp.asarray(live, bool)
+        out = _pooled_refine((*args, sol.theta, sol.q_arm), need, robot, hand, refine_options, ik_options, mm_rtol)
         sol = _take_refined(sol, out, args[0], args[3], args[4], robot, hand, refine)
     return _finish(sol, invalid)
 
@@ -211,14 +216,8 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
         pool = ~settled & (done < PASSES)
         fresh = pool & (done == 0)
         pool = jnp.where(jnp.any(fresh), fresh, pool)  # first passes first: their steps skip the nearest distance
-        idx = jnp.nonzero(pool, size=c, fill_value=n)[0]  # n: an empty slot, dropped on the way back
-        take, slot = jnp.minimum(idx, n - 1), idx < n
-
-        def gather(x):  # an empty slot's copy of lane N − 1 sends no gradient back to it
-            g = x[take]
-            return jnp.where(slot.reshape(slot.shape + (1,) * (g.ndim - 1)), g, jax.lax.stop_gradient(g))
-
-        part, (a, f, s) = run([gather(x) for x in args], ask[take], jnp.where(slot, frac[take], 0.0))
+        idx, take, slot = _slots(pool, c)
+        part, (a, f, s) = run([_gather(x, take, slot) for x in args], ask[take], jnp.where(slot, frac[take], 0.0))
 
         def put(full, new):
             return full.at[idx].set(new, mode="drop")
@@ -235,7 +234,55 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
     return jax.lax.fori_loop(0, steps, body, init)[0]
 
 
-_POOL_STEPS = 8  # select_batch: the first pass in this many steps (_pooled_passes)
+_POOL_STEPS = 8  # select_batch: the first pass in this many steps (_pooled_passes), the refinement too
+
+
+def _slots(mask, c: int):
+    """The first ``c`` lanes where ``mask`` is True: their indices ``idx`` (N for an empty slot, dropped by a
+    scatter with ``mode="drop"``), the lanes to gather (``take``, an empty slot repeats lane N − 1) and which
+    slots hold a lane (``slot``)."""
+    n = mask.shape[0]
+    idx = jnp.nonzero(mask, size=c, fill_value=n)[0]
+    return idx, jnp.minimum(idx, n - 1), idx < n
+
+
+def _gather(x, take, slot):
+    """``x[take]``; an empty slot's copy of lane N − 1 sends no gradient back to it."""
+    g = x[take]
+    return jnp.where(slot.reshape(slot.shape + (1,) * (g.ndim - 1)), g, jax.lax.stop_gradient(g))
+
+
+def _pooled_refine(lanes, need, robot, hand, options, ik_options, mm_rtol, chunk=None) -> dict:
+    """:func:`~reach_jax.refine.refine_best` on the lanes where ``need`` is True only, as :func:`_refine_lanes`
+    would give them; the other lanes hold zeros (``valid`` False: :func:`_take_refined` keeps their answer).
+
+    ``lanes``: (targets, mm_des, orientation, theta0, weights, theta_start, q_start), N lanes each; ``need``:
+    (N,) bool. Each of ⌈N/chunk⌉ steps (a static budget) refines the next ``chunk`` lanes of the pool; a step
+    with an empty pool is skipped (``lax.cond``), so where the two stages leave a quarter of the lanes (the G1's
+    default) the refinement costs about a quarter of a refinement of every lane. ``chunk``: default as
+    :func:`_pooled_passes`'s, ⌈N/8⌉, at least min(N, 256).
+    """
+    n = int(need.shape[0])
+    c = min(n, chunk or max(256, -(-n // _POOL_STEPS)))
+
+    @jax.jit  # traced once: eval_shape below and the loop's body share the trace
+    def run(part):
+        return _refine_lanes(*part, robot, hand, options, ik_options, mm_rtol)
+
+    shape = jax.eval_shape(run, [x[:c] for x in lanes])
+    out = jax.tree_util.tree_map(lambda v: jnp.zeros((n, *v.shape[1:]), v.dtype), shape)
+
+    def step(carry):
+        out, left = carry
+        idx, take, slot = _slots(left, c)
+        part = run([_gather(x, take, slot) for x in lanes])
+        out = jax.tree_util.tree_map(lambda full, new: full.at[idx].set(new, mode="drop"), out, part)
+        return out, left.at[idx].set(False, mode="drop")
+
+    def body(_, carry):
+        return jax.lax.cond(jnp.any(carry[1]), step, lambda x: x, carry)
+
+    return jax.lax.fori_loop(0, -(-n // c), body, (out, need))[0]
 
 
 def _pass_lanes(lanes, ask, frac, robot, table, hand, options, ik_options, mm_rtol, reach):
@@ -499,9 +546,9 @@ def select_postures(
             depends on the direction from the shoulder; :func:`~reach_jax.refine.resolve_mode`), "off" (the
             two stages alone), "failed" (the lanes the two stages leave without a valid answer,
             but a finite input), or "all" (every lane; the refined posture is kept where it is valid and the
-            two stages failed or it is lower). A kept lane has status ``REFINED``. On the CPU only the
-            lanes refined run it; on an accelerator or under a user's jit every lane does. Displacement
-            objective only.
+            two stages failed or it is lower). A kept lane has status ``REFINED``. Only the lanes refined run
+            it: on the CPU compacted on the host, on an accelerator and under a user's jit on a pool compacted
+            on the device (under a ``vmap`` over whole batches, every lane). Displacement objective only.
         refine_options: :class:`~reach_jax.refine.RefineOptions`.
         progress: show a progress bar on an interactive stderr for a large batch: on the CPU above 16,384
             lanes (whose passes run in chunks of 4096 lanes anyway); on an accelerator above 65,536 lanes,

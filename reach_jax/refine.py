@@ -240,7 +240,12 @@ def refine_best(target, mm_des, orientation, theta_start, q_start, theta0, weigh
                 ik_options: ArmIKOptions = ArmIKOptions(), mm_rtol: float = 1e-3):  # fmt: skip
     """:func:`refine_posture` from (``theta_start``, ``q_start``) and from ``options.arm_starts`` spread arm
     postures at the same Θ; the valid result (pose reached, MM ≥ mm_des (1 − mm_rtol)) of least objective,
-    else the first start's. Adds ``valid`` (bool) to the returned dict."""
+    else the first start's. Adds ``valid`` (bool) to the returned dict.
+
+    Starts often end at the same Θ with different arm postures (the arm's self-motion leaves the objective
+    unchanged): objectives within 100 ε (relative, or absolute below 1; rounding) of the least are a tie, broken
+    by the larger MM. So the answer does not hang on the last bits of rounding, which differ with the batch a lane
+    is solved in (a pool, a host chunk, every lane)."""
     dtype = jnp.result_type(theta0)
     arm = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), robot.arm_for(hand))
     qs = jnp.concatenate([q_start[None].astype(dtype), arm_starts(arm, options.arm_starts, dtype)])
@@ -253,5 +258,10 @@ def refine_best(target, mm_des, orientation, theta_start, q_start, theta0, weigh
 
     outs = jax.vmap(one)(qs)
     score = jnp.where(outs["valid"], outs["objective"], jnp.inf)
-    k = jnp.where(jnp.any(outs["valid"]), jnp.argmin(score), 0)
+    best = jnp.min(score)
+    tie = outs["valid"] & (score <= best + _TIE_ULPS * jnp.finfo(dtype).eps * (1.0 + jnp.abs(best)))
+    k = jnp.where(jnp.any(outs["valid"]), jnp.argmax(jnp.where(tie, outs["mm"], -jnp.inf)), 0)
     return jax.tree_util.tree_map(lambda v: v[k], outs)
+
+
+_TIE_ULPS = 100.0  # refine_best: objectives this many ε (relative) apart are a tie

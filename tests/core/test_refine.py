@@ -140,3 +140,33 @@ def test_pose_reached_tells_a_half_turn_from_the_pose(robot):
         e = pose_error(q, p, R_t, robot.arm)
         assert float(jnp.linalg.norm(e)) < 1e-5  # the vee error cannot tell them apart
         assert bool(pose_reached(q, p, R_t, robot.arm, e, o)) is expect
+
+
+@pytest.mark.slow
+def test_pooled_refinement_matches_the_refinement_of_every_lane(robot, small_table):
+    """``refine="failed"`` on an accelerator and under a user's jit refines a pool of the lanes the two stages
+    leave without an answer (``batch._pooled_refine``), not every lane. Lane for lane, the pooled answers are
+    those of the refinement of every lane, for steps of 3 lanes (several steps, a short last one) and one step
+    of all; the lanes outside the pool hold zeros, ``valid`` False, so ``_take_refined`` keeps their answer.
+    (Several arm starts end at one Θ with different arm postures here: without refine_best's tie-break by MM
+    the pick among them followed the rounding of the batch a lane ran in.)"""
+    from reach_jax import batch
+    from reach_jax.arm import ArmIKOptions, resolve_method
+
+    rng = np.random.default_rng(11)
+    n = 16
+    T = O.box_targets(n, rng)
+    args = tuple(jnp.asarray(a) for a in (T, np.full(n, 0.04), np.zeros((n, 3)), np.zeros((n, 3)), np.ones((n, 3))))
+    ik, ro = resolve_method(ArmIKOptions(), robot.arm), RF.RefineOptions()
+    two = rj.select_postures(T, 0.04, robot, table=small_table, refine="off", invalid="keep")
+    lanes = (*args, jnp.asarray(two.theta), jnp.asarray(two.q_arm))
+    need = np.arange(n) % 3 != 0  # the pool does not ask why a lane is in it: several steps, lanes outside
+    ref = jax.jit(lambda x: batch._refine_lanes(*x, robot, "right", ro, ik, MM_RTOL))(lanes)
+    for chunk in (3, n):
+        got = jax.jit(lambda x, m, c=chunk: batch._pooled_refine(x, m, robot, "right", ro, ik, MM_RTOL, chunk=c))(
+            lanes, jnp.asarray(need)
+        )
+        for k in ref:
+            value = np.asarray(got[k])
+            np.testing.assert_allclose(value[need], np.asarray(ref[k])[need], atol=1e-12, err_msg=f"{k}, {chunk}")
+            assert np.all(value[~need] == 0), k
