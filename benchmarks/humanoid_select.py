@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import jax
@@ -40,8 +41,10 @@ def main(argv=None) -> dict:
     p.add_argument("--refine", nargs="+", default=["off", "failed"], choices=("off", "failed", "all"))
     p.add_argument("--save", help="write the figures as JSON here (checked before any work)")
     a = p.parse_args(argv)
-    if a.save:
-        open(a.save, "a").close()  # a bad path fails now, not after the work
+    if a.save:  # a bad path fails now, not after the work (and no empty file is left behind)
+        folder = os.path.dirname(os.path.abspath(a.save))
+        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+            p.error(f"--save {a.save}: {folder} is not a writable folder")
 
     from reach_jax import humanoid
 

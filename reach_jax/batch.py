@@ -88,12 +88,10 @@ def _select_batch_lanes(
     args = (targets, mm_des, orientation, theta0, weights)
     sol = _pooled_passes((*args, payload), live, robot, table, hand, options, ik_options, mm_rtol, reach)
     refine = resolve_mode(refine, robot.arm)  # here the robot is traced: "auto" is "off" (select_postures decides it)
-    if refine == "all":  # every finite lane: in every lane
-        out = _refine_lanes(*args, sol.theta, sol.q_arm, robot, hand, refine_options, ik_options, mm_rtol)
-        sol = _take_refined(sol, out, args[0], args[3], args[4], robot, hand, refine)
-    elif refine == "failed":  # the lanes the two stages leave without an answer: on a pool of them
-        need = ~Status.is_ok_jax(sol.status) & (sol.status != Status.NONFINITE_INPUT)
-        need = need if live is None else need & jnp.asarray(live, bool)
+    if refine != "off":  # on a pool of the lanes refined: "failed" those the two stages miss, "all" every one
+        need = sol.status != Status.NONFINITE_INPUT
+        need = need & ~Status.is_ok_jax(sol.status) if refine == "failed" else need
+        need = need if live is None else need & jnp.asarray(live, bool)  # padding lanes are never refined
         out = _pooled_refine((*args, sol.theta, sol.q_arm), need, robot, hand, refine_options, ik_options, mm_rtol)
         sol = _take_refined(sol, out, args[0], args[3], args[4], robot, hand, refine)
     return _finish(sol, invalid)
@@ -188,14 +186,14 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
 
     ``args``: (targets, mm_des, orientation, theta0, weights, payload), N lanes each. ``live``: (N,) bool or
     None (all): lanes False (padding) never run: they hold zeros and status MAX_ITER (no answer). ``chunk``:
-    lanes a step; default ⌈N/8⌉, at least min(N, 256): the first passes take 8 steps, and skip the nearest
-    distance that only a retry reads; the retries (about a fifth of the lanes on random targets) a few more. Every
-    step costs a full chunk (empty slots repeat lane N − 1, and are dropped). The step budget is static,
-    ``PASSES·⌈N/chunk⌉ + PASSES``: full steps, at most one short step of first passes, and at most PASSES − 1
-    steps that run the whole remaining pool.
+    lanes a step; default N split evenly into ⌈N/256⌉ steps, at most 8 (:func:`_pool_chunk`): the first passes
+    take that many steps, and skip the nearest distance that only a retry reads; the retries (about a fifth of
+    the lanes on random targets) a few more. Every step costs a full chunk (empty slots repeat lane N − 1, and
+    are dropped). The step budget is static, ``PASSES·⌈N/chunk⌉ + PASSES``: full steps, at most one short step
+    of first passes, and at most PASSES − 1 steps that run the whole remaining pool.
     """
     n = int(args[0].shape[0])
-    c = min(n, chunk or max(256, -(-n // _POOL_STEPS)))
+    c = _pool_chunk(n, chunk)
     steps = PASSES * -(-n // c) + PASSES  # ⌊PASSES·N/c⌋ full steps at most, then ≤ PASSES on a small pool
 
     @jax.jit  # traced once: eval_shape below and the loop's body share the trace
@@ -235,6 +233,16 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
 
 
 _POOL_STEPS = 8  # select_batch: the first pass in this many steps (_pooled_passes), the refinement too
+_POOL_MIN_CHUNK = 256  # the least lanes a pool step runs (the whole batch below it)
+
+
+def _pool_chunk(n: int, chunk: int | None = None) -> int:
+    """Lanes a pool step runs: ``chunk`` if given, else N split evenly into ⌈N/256⌉ steps, at most _POOL_STEPS
+    (``c·⌈N/c⌉ − N < ⌈N/c⌉``: whole steps never run many lanes beyond N)."""
+    if chunk:
+        return min(n, chunk)
+    steps = min(_POOL_STEPS, -(-n // _POOL_MIN_CHUNK))
+    return -(-n // steps)
 
 
 def _slots(mask, c: int):
@@ -258,12 +266,13 @@ def _pooled_refine(lanes, need, robot, hand, options, ik_options, mm_rtol, chunk
 
     ``lanes``: (targets, mm_des, orientation, theta0, weights, theta_start, q_start), N lanes each; ``need``:
     (N,) bool. Each of ⌈N/chunk⌉ steps (a static budget) refines the next ``chunk`` lanes of the pool; a step
-    with an empty pool is skipped (``lax.cond``), so where the two stages leave a quarter of the lanes (the G1's
-    default) the refinement costs about a quarter of a refinement of every lane. ``chunk``: default as
-    :func:`_pooled_passes`'s, ⌈N/8⌉, at least min(N, 256).
+    with an empty pool is skipped (``lax.cond``), so k lanes in need cost ⌈k/chunk⌉·chunk lane refinements
+    (on the G1's 2,048 random targets, 294 in need: 2 of 8 steps), and no lane in need costs none. Under a
+    ``vmap`` over whole batches every step runs. ``chunk``: default as :func:`_pooled_passes`'s
+    (:func:`_pool_chunk`): below 257 lanes one step of all of them.
     """
     n = int(need.shape[0])
-    c = min(n, chunk or max(256, -(-n // _POOL_STEPS)))
+    c = _pool_chunk(n, chunk)
 
     @jax.jit  # traced once: eval_shape below and the loop's body share the trace
     def run(part):
@@ -546,9 +555,10 @@ def select_postures(
             depends on the direction from the shoulder; :func:`~reach_jax.refine.resolve_mode`), "off" (the
             two stages alone), "failed" (the lanes the two stages leave without a valid answer,
             but a finite input), or "all" (every lane; the refined posture is kept where it is valid and the
-            two stages failed or it is lower). A kept lane has status ``REFINED``. Only the lanes refined run
-            it: on the CPU compacted on the host, on an accelerator and under a user's jit on a pool compacted
-            on the device (under a ``vmap`` over whole batches, every lane). Displacement objective only.
+            two stages failed or it is lower). A kept lane has status ``REFINED``. On the CPU only the lanes
+            refined run it (compacted on the host); on an accelerator and under a user's jit, steps of up to
+            N/8 lanes run until those lanes are done (a pool compacted on the device; below 257 lanes one step
+            of all; under a ``vmap`` over whole batches every step). Displacement objective only.
         refine_options: :class:`~reach_jax.refine.RefineOptions`.
         progress: show a progress bar on an interactive stderr for a large batch: on the CPU above 16,384
             lanes (whose passes run in chunks of 4096 lanes anyway); on an accelerator above 65,536 lanes,

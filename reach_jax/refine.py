@@ -239,13 +239,14 @@ def refine_best(target, mm_des, orientation, theta_start, q_start, theta0, weigh
                 hand: Hand = "right", options: RefineOptions = RefineOptions(),
                 ik_options: ArmIKOptions = ArmIKOptions(), mm_rtol: float = 1e-3):  # fmt: skip
     """:func:`refine_posture` from (``theta_start``, ``q_start``) and from ``options.arm_starts`` spread arm
-    postures at the same Θ; the valid result (pose reached, MM ≥ mm_des (1 − mm_rtol)) of least objective,
-    else the first start's. Adds ``valid`` (bool) to the returned dict.
+    postures at the same Θ; of the valid results (pose reached, MM ≥ mm_des (1 − mm_rtol)), the one of larger
+    MM among those of least objective (a tie, below), else the first start's. Adds ``valid`` (bool) to the
+    returned dict.
 
     Starts often end at the same Θ with different arm postures (the arm's self-motion leaves the objective
-    unchanged): objectives within 100 ε (relative, or absolute below 1; rounding) of the least are a tie, broken
-    by the larger MM. So the answer does not hang on the last bits of rounding, which differ with the batch a lane
-    is solved in (a pool, a host chunk, every lane)."""
+    unchanged): objectives within 100 ε·(1 + f_min) of the least f_min are a tie (1.2e-5 in float32, 2.2e-14 in
+    float64, below f_min = 1), broken by the larger MM. So the answer does not hang on the last bits of
+    rounding, which differ with the batch a lane is solved in (a pool, a host chunk, every lane)."""
     dtype = jnp.result_type(theta0)
     arm = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), robot.arm_for(hand))
     qs = jnp.concatenate([q_start[None].astype(dtype), arm_starts(arm, options.arm_starts, dtype)])
@@ -264,4 +265,4 @@ def refine_best(target, mm_des, orientation, theta_start, q_start, theta0, weigh
     return jax.tree_util.tree_map(lambda v: v[k], outs)
 
 
-_TIE_ULPS = 100.0  # refine_best: objectives this many ε (relative) apart are a tie
+_TIE_ULPS = 100.0  # refine_best: objectives 100 ε·(1 + f_min) apart are a tie

@@ -92,3 +92,33 @@ def test_select_postures_under_vmap_equals_each_batch(robot, small_table):
         for name in ("theta", "q_arm", "mm"):
             np.testing.assert_allclose(np.asarray(getattr(got, name)[k]), np.asarray(getattr(eager, name)), atol=1e-10)
     assert np.any(rj.Status.is_ok(np.asarray(got.status)))  # answers, not only failures
+
+
+@pytest.mark.slow
+def test_select_postures_refine_failed_under_jit_vmap_and_grad(robot, small_table):
+    """``refine="failed"`` under a user's ``jit`` refines a pool of the lanes the two stages miss on the device;
+    eagerly on the CPU they are compacted on the host. The answers are the same, lane for lane, under ``jit`` and
+    under a ``vmap`` over whole batches, and the gradient is finite (zero in a non-finite lane). Two LM
+    iterations leave most lanes MAX_ITER, so the refinement answers them (REFINED): the pool does the work."""
+    import oracle_full as O  # tests/ is on sys.path (pytest's rootdir-relative import)
+
+    T = O.box_targets(8, np.random.default_rng(3))
+    T[5] = np.nan
+    opt = rj.SolverOptions(max_iter=2)
+
+    def query(t):
+        return rj.select_postures(t, 0.04, robot=robot, table=small_table, refine="failed", options=opt)
+
+    eager = query(T)
+    assert np.sum(np.asarray(eager.status) == rj.Status.REFINED) >= 4, eager.summary()
+    batches = np.stack([T, T[::-1]])
+    got = [jax.jit(query)(jnp.asarray(T))] + [jax.tree_util.tree_map(lambda v, k=k: v[k], jax.vmap(query)(batches))
+                                              for k in range(2)]  # fmt: skip
+    refs = [eager, eager, query(T[::-1])]
+    for g, ref in zip(got, refs):
+        np.testing.assert_array_equal(np.asarray(g.status), np.asarray(ref.status))
+        for name in ("theta", "q_arm", "mm"):
+            np.testing.assert_allclose(np.asarray(getattr(g, name)), np.asarray(getattr(ref, name)), atol=1e-9)
+    grad = jax.grad(lambda t: jnp.nansum(query(t).theta))(jnp.asarray(T))
+    assert np.all(np.isfinite(np.asarray(grad))) and np.all(np.asarray(grad[5]) == 0.0)
+    assert np.any(np.asarray(grad) != 0.0)
