@@ -505,6 +505,12 @@ def _on_lanes(program, host, ids: np.ndarray, size: int, static, devices, extra=
     return jax.tree_util.tree_map(lambda v: np.asarray(v)[: ids.size], out)
 
 
+def _on_block(host, ids: np.ndarray, size: int, static, devices):
+    """:func:`_on_lanes` of ``_select_block``: the padding lanes are not live, so they are never solved."""
+    live = jnp.asarray(np.arange(size) < ids.size)
+    return _on_lanes(_select_block, host, ids, size, static, devices, (live,))
+
+
 def _padded(ids: np.ndarray, size: int) -> np.ndarray:
     """Lane indices ``ids`` padded to ``size`` with copies of the first (the padding lanes are cut off after)."""
     return np.concatenate([ids, np.full(size - ids.size, ids[0])])
@@ -602,8 +608,7 @@ def select_postures(
     if host_fallback():  # the CPU: retries for the unsettled lanes only; the refinement too, and the NaN mask after
         if n <= _POOL_MAX:  # a small batch: one pooled program of the next power of two (padding lanes never run)
             size, keep = _bucket(n), (*static[:6], "keep", reach, "off", RefineOptions())
-            live = (jnp.asarray(np.arange(size) < n),)
-            sol = _on_lanes(_select_block, [np.asarray(a) for a in args], np.arange(n), size, keep, devices, live)
+            sol = _on_block([np.asarray(a) for a in args], np.arange(n), size, keep, devices)
             sol = jax.tree_util.tree_map(jnp.asarray, sol)
         else:  # compacted on the host: at 1e5 lanes about 15 % faster than pooled blocks (benchmarks/RESULTS.md)
             sol = _select_on_host(args, robot, table, hand, options, ik_options, float(mm_rtol), reach, devices,
@@ -617,8 +622,7 @@ def select_postures(
     with progress_bar(n, "selecting postures") as bar:  # one program for every chunk: the last one padded
         for s in range(0, n, _PROGRESS_CHUNK):
             ids = np.arange(s, min(s + _PROGRESS_CHUNK, n))
-            live = jnp.asarray(np.arange(_PROGRESS_CHUNK) < ids.size)  # padding lanes are never solved
-            parts.append(_on_lanes(_select_block, host, ids, _PROGRESS_CHUNK, static, devices, (live,)))
+            parts.append(_on_block(host, ids, _PROGRESS_CHUNK, static, devices))
             bar.advance(ids.size)
     return jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs)), *parts)
 
