@@ -32,6 +32,7 @@ from jax import lax
 
 from reach_jax._util.linalg import atan2, full_precision, keep, one_like
 from reach_jax._util.validate import in_range
+from reach_jax.errors import UnknownNameError
 from reach_jax.kinematics import arm_fk
 from reach_jax.robot import ArmChain
 from reach_jax.table import is_spherical, wrap_to_limits
@@ -51,6 +52,10 @@ class SwivelOptions:
             joint-limit margin in rad, < 0 outside), continuous across a limit, so it converges onto a
             maximum that lies on a limit; the answer is the best posture evaluated that is within limits.
         pos_tol, rot_tol: pose error (m, rad) below which the pose counts as reached (checked by FK).
+        grid: how the even sample of ψ runs: "loop" (one evaluation per iteration of the search's loop, the
+            fastest on the CPU), "vector" (all ``2·n_swivel`` samples as one vectorised evaluation, then the
+            golden section's loop: fewer sequential steps for an accelerator), or "auto" (default): "loop" on
+            the CPU backend, "vector" elsewhere. Both give the same postures.
     """
 
     n_swivel: int = 24
@@ -58,8 +63,11 @@ class SwivelOptions:
     limit_penalty: float = 1.0
     pos_tol: float = 1e-4
     rot_tol: float = 1e-3
+    grid: str = "auto"
 
     def __post_init__(self):
+        if self.grid not in ("auto", "loop", "vector"):
+            raise UnknownNameError(f'SwivelOptions.grid: {self.grid!r} is not one of "auto", "loop", "vector"')
         r = functools.partial(in_range, "SwivelOptions")
         r("n_swivel", self.n_swivel, 2, integer=True)
         r("n_golden", self.n_golden, 0, integer=True)
@@ -362,6 +370,57 @@ def srs_manipulability(q: jax.Array, arm: ArmChain) -> jax.Array:
     return _srs_mm(R123, _mm(R123, R[3]), cs[0], cs[1], R_t, w, A)
 
 
+_GOLDEN_UNROLL = 1  # the golden section's loop after a vectorised grid: its unroll factor
+
+
+def _vector_grid(options: SwivelOptions) -> bool:
+    """Whether the even sample of ψ is one vectorised evaluation (accelerators) or a loop (the CPU)."""
+    if options.grid == "auto":
+        return jax.default_backend() != "cpu"
+    return options.grid == "vector"
+
+
+def _grid_state(evaluate, elbows, q4s, n, h, pen, init):
+    """The loop's state after its ``2·n`` grid iterations, from one evaluation of all of them at once: the
+    same picks (the first of equal values, as the loop's strict comparisons), order t = 2·i + elbow."""
+    dtype = q4s.dtype
+    psi = jnp.arange(n, dtype=dtype) * h
+    c, s = jnp.cos(psi), jnp.sin(psi)
+
+    def on(k):
+        E = jax.tree_util.tree_map(lambda x: x[k], elbows)
+        return jax.vmap(lambda c, s: evaluate(c, s, E, q4s[k]))(c, s)
+
+    (mm0, m0), (mm1, m1) = on(0), on(1)
+    mm = jnp.stack([mm0, mm1], axis=1).reshape(-1)
+    m = jnp.stack([m0, m1], axis=1).reshape(-1)
+    psi_t = jnp.repeat(psi, 2)
+    k_t = jnp.tile(jnp.arange(2), n)
+    feas = m >= 0
+    merit = mm + pen * jnp.minimum(m, 0.0)
+    ninf = jnp.asarray(-jnp.inf, dtype)
+
+    def first_max(ok, v):
+        v = jnp.where(ok, v, ninf)
+        i = jnp.argmax(v)
+        return i, jnp.any(ok)
+
+    def pick(ok, v, values, default):
+        i, any_ok = first_max(ok, v)
+        return tuple(jnp.where(any_ok, x[i], d) for x, d in zip(values, default))
+
+    best = pick(feas & (mm > -1.0), mm, (mm, m, psi_t, k_t), init["best"])
+    fallback = pick(m > ninf, m, (m, psi_t, k_t), init["fallback"])
+    i_f, any_f = first_max(feas & (mm > ninf), mm)
+    i_u, any_u = first_max(merit > ninf, merit)
+    i = jnp.where(any_f, i_f, i_u)
+    seed = tuple(
+        jnp.where(any_f | any_u, x, d)
+        for x, d in zip((jnp.where(any_f, mm[i], merit[i]), psi_t[i], k_t[i], any_f), init["seed"])
+    )
+    return dict(init, best=best, fallback=fallback, seed=seed)
+
+
 @full_precision
 def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: SwivelOptions = SwivelOptions()):
     """The posture of highest MM (eq. 2.1) within the joint limits that puts the palm at
@@ -458,7 +517,11 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
             x=jnp.stack([x0, x1]), f=jnp.stack([f0, f1]),
         )  # fmt: skip
 
-    s = lax.fori_loop(0, g + 2 + options.n_golden, body, init)
+    if _vector_grid(options):
+        state = _grid_state(evaluate, elbows, q4s, n, h, pen, init)
+        s = lax.fori_loop(g, g + 2 + options.n_golden, body, state, unroll=_GOLDEN_UNROLL)
+    else:
+        s = lax.fori_loop(0, g + 2 + options.n_golden, body, init)
     mm, margin, psi_b, e_b = s["best"]
     found = margin >= 0
     psi = jnp.where(found, psi_b, s["fallback"][1])

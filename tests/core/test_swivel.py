@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from reach_jax import swivel
 from reach_jax.arm import ArmIKOptions, resolve_method
@@ -132,6 +133,32 @@ def test_vmap_equals_loop_and_bad_lanes(arm):
     assert others.all()
 
 
+def test_vector_grid_equals_the_loop(arm):
+    """The grid's vectorised evaluation (the accelerators' default) picks what the loop's strict comparisons pick,
+    lane for lane: feasible poses, poses off the limits (the least-violation fallback), out of reach, NaN."""
+    Q = _random_q(arm, 120, seed=4)
+    P, R = jax.vmap(lambda q: arm_fk(q, arm))(Q)
+    rng = np.random.default_rng(4)
+    R = R.at[:30].set(jnp.asarray(Rotation.random(30, random_state=rng).as_matrix()))  # often off the limits
+    P = P.at[30:40].multiply(3.0).at[40].set(jnp.nan)  # out of reach, and a bad lane
+    out = {}
+    for grid in ("loop", "vector"):
+        o = swivel.SwivelOptions(grid=grid)
+        out[grid] = jax.jit(jax.vmap(lambda p, r, o=o: swivel.swivel_ik(p, r, arm, o)))(P, R)
+    reached = np.asarray(out["loop"][1])
+    assert 0 < reached[:30].sum() < 30 and not reached[30:41].any()  # every kind of lane is there
+    np.testing.assert_array_equal(np.asarray(out["vector"][1]), reached)
+    for a, b in zip(out["loop"], out["vector"]):  # the answers
+        np.testing.assert_allclose(np.asarray(b)[reached], np.asarray(a)[reached], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(np.asarray(out["vector"][2]), np.asarray(out["loop"][2]))  # MM 0 where none
+
+    def violation(q):  # the fallback: the least limit violation, where a margin independent of ψ ties many samples
+        q = np.asarray(q)
+        return np.min(np.minimum(q - np.asarray(arm.q_min), np.asarray(arm.q_max) - q), axis=1)
+
+    np.testing.assert_allclose(violation(out["vector"][0]), violation(out["loop"][0]), rtol=0, atol=1e-12)
+
+
 def test_float32(arm):
     arm32 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), arm)
     Q = _random_q(arm, 50, seed=3).astype(jnp.float32)
@@ -148,6 +175,8 @@ def test_options_validate():
         swivel.SwivelOptions(n_swivel=1)
     with pytest.raises(UnknownNameError):
         ArmIKOptions(method="closed")
+    with pytest.raises(UnknownNameError, match="grid"):
+        swivel.SwivelOptions(grid="batched")
 
 
 def test_swivel_refused_on_another_arm(arm):
