@@ -28,6 +28,7 @@ from reach_jax.errors import InvalidParameterError, UnknownNameError
 from reach_jax.kinematics import arm_fk, arm_jacobian, rot_x, rot_y
 from reach_jax.manipulability import log_manipulability_reg, manipulability_from_jacobian
 from reach_jax.robot import ArmChain
+from reach_jax.swivel import GRIDS as SWIVEL_GRIDS
 from reach_jax.swivel import SwivelOptions, structure_of, swivel_ik
 
 METHODS = ("auto", "swivel", "dls")
@@ -52,8 +53,8 @@ class ArmIKOptions:
             (this iteration from the table's posture, any 7-DOF arm), or "auto" (default): "swivel" where
             the arm is S-R-S. "auto" is decided while tracing, from the arm's numbers: a robot passed as a
             traced argument of a user's ``jax.jit`` leaves it undecided, and "dls" runs (pass "swivel").
-        n_swivel, n_golden: the swivel search's samples and golden-section steps
-            (:class:`reach_jax.swivel.SwivelOptions`).
+        n_swivel, n_golden, swivel_grid: the swivel search's samples, golden-section steps and how its
+            samples run ("auto", "loop" or "vector"; :class:`reach_jax.swivel.SwivelOptions`).
     """
 
     n_iter: int = 30
@@ -67,10 +68,13 @@ class ArmIKOptions:
     method: str = "auto"
     n_swivel: int = 24
     n_golden: int = 8
+    swivel_grid: str = "auto"
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise UnknownNameError(f"ArmIKOptions.method: {self.method!r} is not one of {METHODS}")
+        if self.swivel_grid not in SWIVEL_GRIDS:
+            raise UnknownNameError(f"ArmIKOptions.swivel_grid: {self.swivel_grid!r} is not one of {SWIVEL_GRIDS}")
         r = functools.partial(in_range, "ArmIKOptions")
         r("n_swivel", self.n_swivel, 2, integer=True)
         r("n_golden", self.n_golden, 0, integer=True)
@@ -220,6 +224,7 @@ def solve_arm(p_target, R_target, seeds, arm: ArmChain, options: ArmIKOptions = 
     Returns ``(q (7,), reached, mm, err (6,))`` like :func:`arm_ik`.
     """
     if resolve_method(options, arm).method == "swivel":
-        o = SwivelOptions(options.n_swivel, options.n_golden, pos_tol=options.pos_tol, rot_tol=options.rot_tol)
+        o = SwivelOptions(options.n_swivel, options.n_golden, pos_tol=options.pos_tol, rot_tol=options.rot_tol,
+                          grid=options.swivel_grid)  # fmt: skip
         return swivel_ik(p_target, R_target, arm, o)
     return best_of_seeds(p_target, R_target, seeds(), arm, options)

@@ -39,6 +39,7 @@ from reach_jax.table import is_spherical, wrap_to_limits
 
 _TWO_PI = 2.0 * np.pi
 _GR = float((np.sqrt(5.0) - 1.0) / 2.0)
+GRIDS = ("auto", "loop", "vector")  # SwivelOptions.grid
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,8 +67,8 @@ class SwivelOptions:
     grid: str = "auto"
 
     def __post_init__(self):
-        if self.grid not in ("auto", "loop", "vector"):
-            raise UnknownNameError(f'SwivelOptions.grid: {self.grid!r} is not one of "auto", "loop", "vector"')
+        if self.grid not in GRIDS:
+            raise UnknownNameError(f"SwivelOptions.grid: {self.grid!r} is not one of {GRIDS}")
         r = functools.partial(in_range, "SwivelOptions")
         r("n_swivel", self.n_swivel, 2, integer=True)
         r("n_golden", self.n_golden, 0, integer=True)
@@ -370,9 +371,6 @@ def srs_manipulability(q: jax.Array, arm: ArmChain) -> jax.Array:
     return _srs_mm(R123, _mm(R123, R[3]), cs[0], cs[1], R_t, w, A)
 
 
-_GOLDEN_UNROLL = 1  # the golden section's loop after a vectorised grid: its unroll factor
-
-
 def _vector_grid(options: SwivelOptions) -> bool:
     """Whether the even sample of ψ is one vectorised evaluation (accelerators) or a loop (the CPU)."""
     if options.grid == "auto":
@@ -519,7 +517,7 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
 
     if _vector_grid(options):
         state = _grid_state(evaluate, elbows, q4s, n, h, pen, init)
-        s = lax.fori_loop(g, g + 2 + options.n_golden, body, state, unroll=_GOLDEN_UNROLL)
+        s = lax.fori_loop(g, g + 2 + options.n_golden, body, state)
     else:
         s = lax.fori_loop(0, g + 2 + options.n_golden, body, init)
     mm, margin, psi_b, e_b = s["best"]

@@ -177,6 +177,8 @@ def test_options_validate():
         ArmIKOptions(method="closed")
     with pytest.raises(UnknownNameError, match="grid"):
         swivel.SwivelOptions(grid="batched")
+    with pytest.raises(UnknownNameError, match="swivel_grid"):
+        ArmIKOptions(swivel_grid="batched")
 
 
 def test_swivel_refused_on_another_arm(arm):
