@@ -173,7 +173,9 @@ def _refine_on_host(sol: PostureSolution, args, robot, hand, mode, options, ik_o
     return jax.tree_util.tree_map(jnp.asarray, full)
 
 
-def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol, reach, chunk=None) -> PostureSolution:
+def _pooled_passes(
+    args, live, robot, table, hand, options, ik_options, mm_rtol, reach, chunk=None, whole_first=False
+) -> PostureSolution:
     """select_posture's passes over a batch, every pass on a pool of the lanes that still need one.
 
     The answers of :func:`~reach_jax.selection.select_posture`'s in-lane loop (a lane's passes and their order
@@ -191,10 +193,18 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
     the lanes on random targets) a few more. Every step costs a full chunk (empty slots repeat lane N − 1, and
     are dropped). The step budget is static, ``PASSES·⌈N/chunk⌉ + PASSES``: full steps, at most one short step
     of first passes, and at most PASSES − 1 steps that run the whole remaining pool.
+
+    ``whole_first``: the first pass runs on all N lanes at once, before the loop, and the pool holds the retries
+    only: a second copy of the pass in the program (compiled once more), but no pool search, gather and scatter
+    over N for each of the first passes' steps. Off by default: on an H200 those steps' kernels took about 10 of
+    the program's 26 ms at 1e6 lanes, but the variant has no GPU timing yet (benchmarks/RESULTS.md,
+    ``benchmarks/select_variants.py``).
     """
     n = int(args[0].shape[0])
     c = _pool_chunk(n, chunk)
-    steps = PASSES * -(-n // c) + PASSES  # ⌊PASSES·N/c⌋ full steps at most, then ≤ PASSES on a small pool
+    whole = whole_first
+    passes = PASSES - 1 if whole else PASSES
+    steps = passes * -(-n // c) + passes  # ⌊passes·N/c⌋ full steps at most, then ≤ passes on a small pool
 
     @jax.jit  # traced once: eval_shape below and the loop's body share the trace
     def run(lanes, ask, frac):
@@ -228,6 +238,14 @@ def _pooled_passes(args, live, robot, table, hand, options, ik_options, mm_rtol,
         return jax.lax.cond(pending, step, lambda x: x, carry)
 
     settled = jnp.zeros(n, bool) if live is None else ~jnp.asarray(live, bool)
+    if whole:  # every lane's first pass at once; padding lanes keep the unsolved state
+        part, (a, f, s) = run(list(args), mm, zeros)
+        solved = ~settled
+        sol = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(solved.reshape(solved.shape + (1,) * (new.ndim - 1)), new, old), part, sol
+        )
+        mm, zeros, settled, done = (jnp.where(solved, a, mm), jnp.where(solved, f, zeros), settled | s,
+                                    solved.astype(jnp.int32))  # fmt: skip
     init = (sol, mm, zeros, settled, done)
     return jax.lax.fori_loop(0, steps, body, init)[0]
 

@@ -390,21 +390,22 @@ def test_pooled_passes_match_the_in_lane_loop(robot, small_table, reach):
     ref = in_lane(PASSES)
     assert differ(ref, in_lane(1)) and differ(ref, in_lane(2))  # retries, and retries of retries, change answers
 
-    def pooled(live, chunk):
+    def pooled(live, chunk, whole):
         fn = jax.jit(lambda a, lv: batch._pooled_passes(a, lv, robot, small_table, "right", opt, ik, MM_RTOL,
-                                                        reach, chunk=chunk))  # fmt: skip
+                                                        reach, chunk=chunk, whole_first=whole))  # fmt: skip
         return fn(args, live)
 
     fields = ("status", "theta", "lam", "l0", "kkt", "q_arm", "mm", "hand_error", "iterations")
-    for chunk in (3, n):
-        got = pooled(None, chunk)
-        for name in fields:
-            np.testing.assert_allclose(np.asarray(getattr(got, name)), np.asarray(getattr(ref, name)), atol=1e-12,
-                                       err_msg=f"{name}, steps of {chunk}")  # fmt: skip
     live = np.arange(n) % 5 != 0
-    got = pooled(jnp.asarray(live), 3)
-    for name in fields:
-        value = np.asarray(getattr(got, name))
-        np.testing.assert_allclose(value[live], np.asarray(getattr(ref, name))[live], atol=1e-12, err_msg=name)
-        never = rj.Status.MAX_ITER if name == "status" else 0
-        assert np.all(value[~live] == never), name  # never solved
+    for whole in (False, True):  # first passes on the pool (the CPU's default) or all at once (accelerators')
+        for chunk in (3, n):
+            got = pooled(None, chunk, whole)
+            for name in fields:
+                np.testing.assert_allclose(np.asarray(getattr(got, name)), np.asarray(getattr(ref, name)), atol=1e-12,
+                                           err_msg=f"{name}, steps of {chunk}, whole first pass {whole}")  # fmt: skip
+        got = pooled(jnp.asarray(live), 3, whole)
+        for name in fields:
+            value = np.asarray(getattr(got, name))
+            np.testing.assert_allclose(value[live], np.asarray(getattr(ref, name))[live], atol=1e-12, err_msg=name)
+            never = rj.Status.MAX_ITER if name == "status" else 0
+            assert np.all(value[~live] == never), name  # never solved
