@@ -15,8 +15,6 @@ the removal's default. Needs the Menagerie models (``[humanoid]`` extra or MENAG
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import time
 
 import jax
@@ -27,7 +25,7 @@ import reach_jax as rj
 from reach_jax.arm import ArmIKOptions, resolve_method
 from reach_jax.batch import select_batch
 from reach_jax.bench.targets import reachable_targets
-from reach_jax.bench.timing import environment, time_compiled
+from reach_jax.bench.timing import check_save, save_json, time_compiled
 from reach_jax.refine import RefineOptions
 from reach_jax.selection import MM_RTOL
 from reach_jax.solver import SolverOptions
@@ -41,10 +39,7 @@ def main(argv=None) -> dict:
     p.add_argument("--refine", nargs="+", default=["off", "failed"], choices=("off", "failed", "all"))
     p.add_argument("--save", help="write the figures as JSON here (checked before any work)")
     a = p.parse_args(argv)
-    if a.save:  # a bad path fails now, not after the work (and no empty file is left behind)
-        folder = os.path.dirname(os.path.abspath(a.save))
-        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-            p.error(f"--save {a.save}: {folder} is not a writable folder")
+    check_save(p, a.save)
 
     from reach_jax import humanoid
 
@@ -76,10 +71,8 @@ def main(argv=None) -> dict:
             ms = row["median_s"] * 1e3
             print(f"  N={n:>8} refine={mode:<6} compile {compile_s:6.1f} s  run {ms:9.1f} ms ({row['per_s']:.3g}/s)"
                   f"  valid {row['valid']:.1%}  refined {row['refined']:.1%}", flush=True)  # fmt: skip
-    res = {"env": environment(), "robot": a.robot, "mm_des": mm_des, "table_s": table_s, "rows": rows}
-    if a.save:
-        with open(a.save, "w") as f:
-            json.dump(res, f, indent=1)
+    res = {"robot": a.robot, "mm_des": mm_des, "table_s": table_s, "rows": rows}
+    save_json(a.save, res)
     return res
 
 

@@ -13,7 +13,6 @@ benchmarks/RESULTS.md.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import jax
@@ -24,6 +23,7 @@ import reach_jax as rj
 from reach_jax import batch, selection
 from reach_jax.arm import ArmIKOptions, resolve_method
 from reach_jax.bench.posture import reachable_targets
+from reach_jax.bench.timing import check_save, save_json
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
 
@@ -82,13 +82,9 @@ def main(argv=None):
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--save", help="write the rows as JSON to this file")
     a = p.parse_args(argv)
-    if a.save:
-        open(a.save, "a").close()  # a bad path fails before the work
+    check_save(p, a.save)
     rows = [x for n in a.batch for x in stages(n, a.dtype, a.repeat)]
-    if a.save:
-        env = {"device": str(jax.devices()[0]), "jax": jax.__version__}
-        with open(a.save, "w") as f:
-            json.dump({"env": env, "rows": rows}, f, indent=1)
+    save_json(a.save, {"rows": rows})
     return rows
 
 

@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
-import os
 import time
 
 import jax
@@ -32,6 +30,7 @@ import reach_jax as rj
 from reach_jax import batch, selection
 from reach_jax.arm import ArmIKOptions, resolve_method
 from reach_jax.bench.posture import reachable_targets
+from reach_jax.bench.timing import check_save, save_json
 from reach_jax.solver import SolverOptions
 from reach_jax.status import Status
 
@@ -79,15 +78,9 @@ def main(argv=None):
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--save", help="write the rows as JSON here (checked before any work)")
     a = p.parse_args(argv)
-    if a.save:
-        folder = os.path.dirname(os.path.abspath(a.save))
-        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-            p.error(f"--save {a.save}: {folder} is not a writable folder")
+    check_save(p, a.save)
     rows = [x for n in a.batch for x in variants(n, a.repeat)]
-    if a.save:
-        env = {"device": str(jax.devices()[0]), "jax": jax.__version__}
-        with open(a.save, "w") as f:
-            json.dump({"env": env, "rows": rows}, f, indent=1)
+    save_json(a.save, {"rows": rows})
     return rows
 
 

@@ -140,6 +140,26 @@ def environment() -> dict:
     }
 
 
+def check_save(parser, path: str | None) -> None:
+    """A script's ``--save`` path: ``parser.error`` now, before any work, when its folder is not writable (no empty
+    file is left behind)."""
+    import os
+
+    if path:
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+            parser.error(f"--save {path}: {folder} is not a writable folder")
+
+
+def save_json(path: str | None, result: dict) -> None:
+    """Write a script's ``result`` as JSON to ``path`` (nothing when None), with :func:`environment` as "env"."""
+    if path:
+        import json
+
+        with open(path, "w") as f:
+            json.dump({"env": environment(), **result}, f, indent=1)
+
+
 def _cpu_count() -> int:
     import os
 

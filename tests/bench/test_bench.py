@@ -113,3 +113,23 @@ def test_bench_device_gpu_without_gpu_is_a_clear_error(capsys):
                        capture_output=True, text=True, timeout=300)  # fmt: skip
     assert p.returncode == 2, p.stderr
     assert "--device gpu" in p.stderr
+
+
+def test_benchmark_scripts_check_save_before_work_and_write_the_environment(tmp_path):
+    """``benchmarks/*.py --save``: a folder that does not exist is an argparse error (exit 2) before any work, and
+    the file written holds the result beside the environment a figure needs (device, versions)."""
+    import argparse
+
+    from reach_jax.bench.timing import check_save, save_json
+
+    p = argparse.ArgumentParser()
+    with pytest.raises(SystemExit) as e:
+        check_save(p, str(tmp_path / "missing" / "out.json"))
+    assert e.value.code == 2
+    assert not (tmp_path / "missing").exists()
+    check_save(p, None)  # no --save: nothing to check
+    out = tmp_path / "out.json"
+    check_save(p, str(out))
+    save_json(str(out), {"rows": [{"batch": 3}]})
+    got = json.loads(out.read_text())
+    assert got["rows"] == [{"batch": 3}] and got["env"]["jax"] == jax.__version__ and "device" in got["env"]
