@@ -1,6 +1,7 @@
 """Where one pass of ``select_postures`` spends its time: each stage timed alone on the same targets.
 
-``python benchmarks/posture_stages.py [--batch N ...] [--dtype float32] [--repeat 3] [--save out.json]``
+``python benchmarks/posture_stages.py [--batch N ...] [--dtype float32] [--repeat 3] [--swivel-grid auto]
+[--save out.json]``
 
 Stages (DRC-Hubo, right hand, mm_des 0.04, random reachable targets of ``reach-jax bench``): the whole
 pooled query (``select_batch``), one first pass and one retry pass (``batch._pass_batch``), the pelvis solve
@@ -40,11 +41,11 @@ def _timed(fn, repeat):
     return out, first - min(runs), min(runs)
 
 
-def stages(n: int, dtype: str = "float32", repeat: int = 3, log=print) -> list[dict]:
+def stages(n: int, dtype: str = "float32", repeat: int = 3, log=print, swivel_grid: str = "auto") -> list[dict]:
     dt = jnp.dtype(dtype)
     robot = rj.drc_hubo()
     r, tab = robot.astype(dt), rj.reach_table(robot, "right").astype(dt)
-    ik, opt = resolve_method(ArmIKOptions(), robot.arm), SolverOptions()
+    ik, opt = resolve_method(ArmIKOptions(swivel_grid=swivel_grid), robot.arm), SolverOptions()
     T, _ = reachable_targets(robot, n, seed=1)
     lanes = (jnp.asarray(T, dt), jnp.full((n,), 0.04, dt), jnp.zeros((n, 3), dt), jnp.zeros((n, 3), dt),
              jnp.ones((n, 3), dt), jnp.zeros(n, dt))  # fmt: skip
@@ -80,10 +81,11 @@ def main(argv=None):
     p.add_argument("--batch", type=int, nargs="+", default=[100_000])
     p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
     p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--swivel-grid", default="auto", choices=("auto", "loop", "vector"), help="ArmIKOptions.swivel_grid")
     p.add_argument("--save", help="write the rows as JSON to this file")
     a = p.parse_args(argv)
     check_save(p, a.save)
-    rows = [x for n in a.batch for x in stages(n, a.dtype, a.repeat)]
+    rows = [x for n in a.batch for x in stages(n, a.dtype, a.repeat, swivel_grid=a.swivel_grid)]
     save_json(a.save, {"rows": rows})
     return rows
 

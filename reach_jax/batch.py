@@ -182,8 +182,9 @@ def _pooled_passes(
     are the same), at the cost of the passes that run: a lane leaves the pool once it met mm_des, or no retry
     can help it, or it had ``PASSES`` passes. Each step runs one pass on the next ``chunk`` lanes of the pool
     (gathered by ``jnp.nonzero`` with a static size, scattered back); a step with an empty pool is skipped
-    (``lax.cond``). The step budget is static, so the program has one copy of the pass, runs under a user's
-    ``jit``, ``vmap`` and ``grad`` (a fixed-trip ``fori_loop``), and never leaves a lane short of its passes.
+    (``lax.cond``). The step budget is static, so the program has one copy of the pass (two with
+    ``whole_first``), runs under a user's ``jit``, ``vmap`` and ``grad`` (a fixed-trip ``fori_loop``), and never
+    leaves a lane short of its passes.
     Under a ``vmap`` over whole batches the skip becomes a select, and every step runs.
 
     ``args``: (targets, mm_des, orientation, theta0, weights, payload), N lanes each. ``live``: (N,) bool or
@@ -191,12 +192,14 @@ def _pooled_passes(
     lanes a step; default N split evenly into ⌈N/256⌉ steps, at most 8 (:func:`_pool_chunk`): the first passes
     take that many steps, and skip the nearest distance that only a retry reads; the retries (about a fifth of
     the lanes on random targets) a few more. Every step costs a full chunk (empty slots repeat lane N − 1, and
-    are dropped). The step budget is static, ``PASSES·⌈N/chunk⌉ + PASSES``: full steps, at most one short step
-    of first passes, and at most PASSES − 1 steps that run the whole remaining pool.
+    are dropped). The step budget is static, ``P·⌈N/chunk⌉ + P`` with P = PASSES (PASSES − 1 with
+    ``whole_first``): full steps, at most one short step of first passes, and at most P − 1 steps that run the
+    whole remaining pool.
 
     ``whole_first``: the first pass runs on all N lanes at once, before the loop, and the pool holds the retries
     only: a second copy of the pass in the program (compiled once more), but no pool search, gather and scatter
-    over N for each of the first passes' steps. Off by default: on an H200 those steps' kernels took about 10 of
+    over N for each of the first passes' steps; padding lanes run it too (on the copies of a live lane they hold)
+    and keep the unsolved state. Off by default: on an H200 those steps' kernels took about 10 of
     the program's 26 ms at 1e6 lanes, but the variant has no GPU timing yet (benchmarks/RESULTS.md,
     ``benchmarks/select_variants.py``).
     """

@@ -56,7 +56,9 @@ class SwivelOptions:
         grid: how the even sample of ψ runs: "loop" (one evaluation per iteration of the search's loop, the
             fastest on the CPU), "vector" (all ``2·n_swivel`` samples as one vectorised evaluation, then the
             golden section's loop: fewer sequential steps for an accelerator), or "auto" (default): "loop" on
-            the CPU backend, "vector" elsewhere. Both give the same postures.
+            the CPU backend, "vector" elsewhere. Both give the same reached postures and MM. Where no sample is
+            within the limits, the fallback (the least violation) can differ between them among samples whose
+            violations tie up to rounding (an elbow outside its limits, whatever ψ).
     """
 
     n_swivel: int = 24
@@ -379,8 +381,9 @@ def _vector_grid(options: SwivelOptions) -> bool:
 
 
 def _grid_state(evaluate, elbows, q4s, n, h, pen, init):
-    """The loop's state after its ``2·n`` grid iterations, from one evaluation of all of them at once: the
-    same picks (the first of equal values, as the loop's strict comparisons), order t = 2·i + elbow."""
+    """The loop's state after its ``2·n`` grid iterations, from one evaluation of all of them at once: the same
+    rules (the first of equal values, as the loop's strict comparisons), order t = 2·i + elbow. The vectorised
+    evaluation may round differently from the loop's, which decides only between exact ties."""
     dtype = q4s.dtype
     psi = jnp.arange(n, dtype=dtype) * h
     c, s = jnp.cos(psi), jnp.sin(psi)
@@ -427,7 +430,9 @@ def swivel_ik(p_target: jax.Array, R_target: jax.Array, arm: ArmChain, options: 
     One loop of ``2·n_swivel + 2 + n_golden`` iterations, each evaluating one swivel angle (one compiled
     copy of the kinematics): the even sample of ψ on both elbow branches, then the two first points of a
     golden section within one sample either side of the best sample (on its elbow branch), then one new
-    point per iteration. The answer is the best posture evaluated within the limits.
+    point per iteration. The answer is the best posture evaluated within the limits. With
+    ``options.grid`` "vector" (the default off the CPU) the even sample is one vectorised evaluation before
+    the loop, and the loop runs the golden section's ``2 + n_golden`` iterations only.
 
     For speed the loop carries scalars only (ψ, elbow branch, MM, margin) and the posture is rebuilt once
     at the end; one point per iteration (two, vmapped, ran 3× slower: per-lane gathers of the elbow's

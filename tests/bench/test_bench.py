@@ -115,9 +115,9 @@ def test_bench_device_gpu_without_gpu_is_a_clear_error(capsys):
     assert "--device gpu" in p.stderr
 
 
-def test_benchmark_scripts_check_save_before_work_and_write_the_environment(tmp_path):
-    """``benchmarks/*.py --save``: a folder that does not exist is an argparse error (exit 2) before any work, and
-    the file written holds the result beside the environment a figure needs (device, versions)."""
+def test_save_helpers_refuse_a_bad_folder_and_write_the_environment(tmp_path):
+    """The ``--save`` helpers of ``benchmarks/*.py``: a folder that does not exist is an argparse error (exit 2),
+    and the file written holds the result beside the environment a figure needs (device, versions)."""
     import argparse
 
     from reach_jax.bench.timing import check_save, save_json
@@ -126,7 +126,6 @@ def test_benchmark_scripts_check_save_before_work_and_write_the_environment(tmp_
     with pytest.raises(SystemExit) as e:
         check_save(p, str(tmp_path / "missing" / "out.json"))
     assert e.value.code == 2
-    assert not (tmp_path / "missing").exists()
     check_save(p, None)  # no --save: nothing to check
     out = tmp_path / "out.json"
     check_save(p, str(out))

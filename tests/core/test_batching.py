@@ -397,7 +397,7 @@ def test_pooled_passes_match_the_in_lane_loop(robot, small_table, reach):
 
     fields = ("status", "theta", "lam", "l0", "kkt", "q_arm", "mm", "hand_error", "iterations")
     live = np.arange(n) % 5 != 0
-    for whole in (False, True):  # first passes on the pool (the CPU's default) or all at once (accelerators')
+    for whole in (False, True):  # first passes on the pool (the default) or all at once before it
         for chunk in (3, n):
             got = pooled(None, chunk, whole)
             for name in fields:

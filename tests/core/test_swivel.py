@@ -134,8 +134,10 @@ def test_vmap_equals_loop_and_bad_lanes(arm):
 
 
 def test_vector_grid_equals_the_loop(arm):
-    """The grid's vectorised evaluation (the accelerators' default) picks what the loop's strict comparisons pick,
-    lane for lane: feasible poses, poses off the limits (the least-violation fallback), out of reach, NaN."""
+    """The grid's vectorised evaluation (the accelerators' default) against the loop, lane for lane: feasible
+    poses, poses off the limits (the least-violation fallback), out of reach, NaN. Reached lanes: the same
+    posture, MM and error. Unreached lanes: the same violation, not always the same angles. Where an elbow outside
+    its limits sets the margin whatever ψ, the samples tie, and the two compiled evaluations round differently."""
     Q = _random_q(arm, 120, seed=4)
     P, R = jax.vmap(lambda q: arm_fk(q, arm))(Q)
     rng = np.random.default_rng(4)
