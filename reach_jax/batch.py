@@ -205,8 +205,7 @@ def _pooled_passes(
     """
     n = int(args[0].shape[0])
     c = _pool_chunk(n, chunk)
-    whole = whole_first
-    passes = PASSES - 1 if whole else PASSES
+    passes = PASSES - 1 if whole_first else PASSES
     steps = passes * -(-n // c) + passes  # ⌊passes·N/c⌋ full steps at most, then ≤ passes on a small pool
 
     @jax.jit  # traced once: eval_shape below and the loop's body share the trace
@@ -241,7 +240,7 @@ def _pooled_passes(
         return jax.lax.cond(pending, step, lambda x: x, carry)
 
     settled = jnp.zeros(n, bool) if live is None else ~jnp.asarray(live, bool)
-    if whole:  # every lane's first pass at once; padding lanes keep the unsolved state
+    if whole_first:  # every lane's first pass at once; padding lanes keep the unsolved state
         part, (a, f, s) = run(list(args), mm, zeros)
         solved = ~settled
         sol = jax.tree_util.tree_map(
