@@ -54,8 +54,7 @@ def _mask_invalid(sol: PostureSolution) -> PostureSolution:
     def nan(x):
         if x is None:
             return None
-        keep = ok.reshape(ok.shape + (1,) * (x.ndim - ok.ndim))
-        return jnp.where(keep, x, jnp.asarray(jnp.nan, x.dtype))
+        return _lane_where(ok, x, jnp.asarray(jnp.nan, x.dtype))
 
     return dataclasses.replace(
         sol, theta=nan(sol.theta), lam=nan(sol.lam), q_arm=nan(sol.q_arm), mm=nan(sol.mm),
@@ -136,7 +135,7 @@ def _take_refined(sol: PostureSolution, out: dict, targets, theta0, weights, rob
     nan = jnp.full_like(sol.kkt, jnp.nan)
 
     def pick(new, old):
-        return jnp.where(take.reshape(take.shape + (1,) * (old.ndim - take.ndim)), new.astype(old.dtype), old)
+        return _lane_where(take, new.astype(old.dtype), old)
 
     return dataclasses.replace(
         sol, theta=pick(out["theta"], sol.theta), q_arm=pick(out["q"], sol.q_arm), mm=pick(out["mm"], sol.mm),
@@ -243,9 +242,7 @@ def _pooled_passes(
     if whole_first:  # every lane's first pass at once; padding lanes keep the unsolved state
         part, (a, f, s) = run(list(args), mm, zeros)
         solved = ~settled
-        sol = jax.tree_util.tree_map(
-            lambda new, old: jnp.where(solved.reshape(solved.shape + (1,) * (new.ndim - 1)), new, old), part, sol
-        )
+        sol = jax.tree_util.tree_map(lambda new, old: _lane_where(solved, new, old), part, sol)
         mm, zeros, settled, done = (jnp.where(solved, a, mm), jnp.where(solved, f, zeros), settled | s,
                                     solved.astype(jnp.int32))  # fmt: skip
     init = (sol, mm, zeros, settled, done)
@@ -277,7 +274,13 @@ def _slots(mask, c: int):
 def _gather(x, take, slot):
     """``x[take]``; an empty slot's copy of lane N − 1 sends no gradient back to it."""
     g = x[take]
-    return jnp.where(slot.reshape(slot.shape + (1,) * (g.ndim - 1)), g, jax.lax.stop_gradient(g))
+    return _lane_where(slot, g, jax.lax.stop_gradient(g))
+
+
+def _lane_where(mask, a, b):
+    """``jnp.where`` of a per-lane ``mask`` (N,) over ``a`` (N, ...) and ``b``: the mask broadcast along a lane's
+    trailing axes."""
+    return jnp.where(mask.reshape(mask.shape + (1,) * (jnp.ndim(a) - mask.ndim)), a, b)
 
 
 def _pooled_refine(lanes, need, robot, hand, options, ik_options, mm_rtol, chunk=None) -> dict:
